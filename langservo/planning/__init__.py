@@ -1,0 +1,1 @@
+"""langservo.planning."""
