@@ -15,10 +15,9 @@ from collections.abc import Sequence
 
 # Modules that add subcommands, in help order.
 COMMAND_MODULES: tuple[str, ...] = (
-    "langservo.pipeline.commands",      # servo, demo
+    "langservo.pipeline.commands",      # servo, demo, suite
     "langservo.segmentation.commands",  # segment, model-info
     "langservo.planning.commands",      # plan, plan-eval
-    "langservo.sim.commands",           # suite
     "langservo.data.commands",          # datagen
     "langservo.training.commands",      # train
     "langservo.evaluation.commands",    # eval
