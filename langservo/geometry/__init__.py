@@ -1,5 +1,81 @@
 """Geometric constraints from saliency maps: homogeneous points and lines, constraint errors, PCA features."""
 
+from langservo.geometry.constraints import (
+    Constraint,
+    LineToLine,
+    Parallel,
+    PointToLine,
+    PointToPoint,
+    StackedError,
+    TargetLostError,
+    constraint_errors,
+    constraint_for,
+    error_layout,
+    l2l,
+    p2l,
+    p2p,
+    par,
+    stack_errors,
+    tolerances_for,
+)
+from langservo.geometry.drawing import draw_constraints
+from langservo.geometry.features import SaliencyFeatures, gripper_features, saliency_features
+from langservo.geometry.homogeneous import (
+    GeometryError,
+    homogeneous,
+    line_angle,
+    line_direction,
+    line_from_point_direction,
+    line_through,
+    normalize_line,
+    project_onto_line,
+    signed_distance,
+)
+from langservo.geometry.interaction import (
+    INTERACTIONS,
+    FeatureConfig,
+    ObjectGripperInteraction,
+    ObjectObjectInteraction,
+    make_interaction,
+)
 from langservo.geometry.spec import CONSTRAINT_KINDS, FEATURE_SOURCES, ConstraintSpec
 
-__all__ = ["CONSTRAINT_KINDS", "FEATURE_SOURCES", "ConstraintSpec"]
+__all__ = [
+    "CONSTRAINT_KINDS",
+    "FEATURE_SOURCES",
+    "INTERACTIONS",
+    "Constraint",
+    "ConstraintSpec",
+    "FeatureConfig",
+    "GeometryError",
+    "LineToLine",
+    "ObjectGripperInteraction",
+    "ObjectObjectInteraction",
+    "Parallel",
+    "PointToLine",
+    "PointToPoint",
+    "SaliencyFeatures",
+    "StackedError",
+    "TargetLostError",
+    "constraint_errors",
+    "constraint_for",
+    "draw_constraints",
+    "error_layout",
+    "gripper_features",
+    "homogeneous",
+    "l2l",
+    "line_angle",
+    "line_direction",
+    "line_from_point_direction",
+    "line_through",
+    "make_interaction",
+    "normalize_line",
+    "p2l",
+    "p2p",
+    "par",
+    "project_onto_line",
+    "saliency_features",
+    "signed_distance",
+    "stack_errors",
+    "tolerances_for",
+]
