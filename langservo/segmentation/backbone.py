@@ -1,0 +1,114 @@
+"""CLIP backbone wrapper: text embedding and multi-level visual tokens from transformers' CLIPModel."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from .config import CLIPU2NetConfig
+
+
+class BackboneNotFoundError(OSError):
+    """The CLIP backbone named by a config could not be loaded (offline, not in the cache)."""
+
+
+@dataclass
+class VisualFeatures:
+    """What the CLIP vision encoder yields for a batch of B images.
+
+    pixel_values: (B, 3, S, S) CLIP-normalised input (the U2-Net branch reads the image too).
+    tokens: (B, L, Dv) final-layer patch tokens after CLIP's post layer norm ([CLS] dropped).
+    activations: per extract layer (ascending, e.g. blocks 3, 6, 9), (B, L, Dv) patch tokens.
+    grid: (h, w) patch grid, L = h * w.
+    """
+
+    pixel_values: torch.Tensor
+    tokens: torch.Tensor
+    activations: tuple[torch.Tensor, ...]
+    grid: tuple[int, int]
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.tokens.shape[0])
+
+
+def hf_cache_dir() -> str:
+    """The folder where transformers looks for downloaded checkpoints."""
+    from huggingface_hub import constants
+
+    return str(constants.HF_HUB_CACHE)
+
+
+def load_clip_model(cfg: CLIPU2NetConfig) -> nn.Module:
+    """Build transformers' CLIPModel: random weights from ``cfg.clip_config``, else load ``cfg.backbone``.
+
+    Raises BackboneNotFoundError (one message: id, cache folder, how to pass a folder) when the weights
+    are neither in a local folder nor in the Hugging Face cache and cannot be downloaded.
+    """
+    from transformers import CLIPConfig, CLIPModel
+
+    if cfg.clip_config is not None:
+        return CLIPModel(CLIPConfig(**cfg.clip_config)).eval()
+    try:
+        return CLIPModel.from_pretrained(cfg.backbone).eval()
+    except (OSError, ValueError) as exc:  # OSError: not found/offline; ValueError: malformed repo id
+        raise BackboneNotFoundError(
+            f"cannot load the CLIP backbone {cfg.backbone!r}: it is not a local folder and not in the "
+            f"Hugging Face cache ({hf_cache_dir()}), and it could not be downloaded ({type(exc).__name__}). "
+            "Download it once while online (e.g. `huggingface-cli download openai/clip-vit-base-patch16`), "
+            "or pass a local folder holding a transformers CLIPModel (config.json + model.safetensors), e.g. "
+            "`CLIPU2NetConfig(backbone='/path/to/clip-vit-base-patch16')` or `--backbone /path/to/folder`; "
+            "`--random-init` builds the architecture with random weights offline."
+        ) from exc
+
+
+class CLIPBackbone(nn.Module):
+    """CLIP text and vision encoders, frozen unless ``cfg.freeze_backbone`` is False.
+
+    Inputs larger than CLIP's training resolution use transformers' bicubic interpolation of the
+    position embeddings (``interpolate_pos_encoding=True``), as the paper runs ViT-B/16 at 336 px.
+    """
+
+    def __init__(self, cfg: CLIPU2NetConfig, clip: nn.Module | None = None) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.clip = clip if clip is not None else load_clip_model(cfg)
+        vision = self.clip.config.vision_config
+        n_blocks = int(vision.num_hidden_layers)
+        if max(cfg.extract_layers) > n_blocks:
+            raise ValueError(f"extract_layers {cfg.extract_layers} exceed the backbone's {n_blocks} blocks")
+        if cfg.image_size % int(vision.patch_size):
+            raise ValueError(f"image_size {cfg.image_size} is not a multiple of patch size {vision.patch_size}")
+        self.patch_size = int(vision.patch_size)
+        self.vision_dim = int(vision.hidden_size)
+        self.text_dim = int(self.clip.config.projection_dim)
+        if cfg.freeze_backbone:
+            self.clip.requires_grad_(False)
+
+    def train(self, mode: bool = True) -> "CLIPBackbone":
+        # A frozen backbone stays in eval mode (CLIP has no dropout/BN by default, but be explicit).
+        super().train(mode)
+        if self.cfg.freeze_backbone:
+            self.clip.eval()
+        return self
+
+    def encode_text(self, input_ids: torch.Tensor, attention_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """(K, T) token ids -> (K, text_dim) pooled, projected CLIP text embedding."""
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.cfg.freeze_backbone):
+            out = self.clip.get_text_features(input_ids=input_ids, attention_mask=attention_mask)
+        return out.pooler_output if hasattr(out, "pooler_output") else out
+
+    def encode_image(self, pixel_values: torch.Tensor) -> VisualFeatures:
+        """(B, 3, S, S) CLIP-normalised pixels -> VisualFeatures (patch tokens of the final and extract layers)."""
+        if pixel_values.ndim != 4 or pixel_values.shape[1] != 3:
+            raise ValueError(f"pixel_values must be (B, 3, S, S), got {tuple(pixel_values.shape)}")
+        h, w = pixel_values.shape[-2] // self.patch_size, pixel_values.shape[-1] // self.patch_size
+        vision = self.clip.vision_model
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.cfg.freeze_backbone):
+            out = vision(pixel_values=pixel_values, interpolate_pos_encoding=True, output_hidden_states=True)
+            # hidden_states[0] is the embedding output, hidden_states[i] the output of block i (1-based).
+            acts = tuple(out.hidden_states[i][:, 1:] for i in self.cfg.extract_layers)
+            tokens = vision.post_layernorm(out.last_hidden_state[:, 1:])
+        return VisualFeatures(pixel_values=pixel_values, tokens=tokens, activations=acts, grid=(h, w))

@@ -1,0 +1,74 @@
+"""Masked multimodal fusion (paper eq. 1-2): the text token replaces [CLS]; image tokens see only
+themselves and the text token."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def fusion_attention_mask(n_tokens: int, device: torch.device | None = None) -> torch.Tensor:
+    """Boolean (n, n) mask M of the paper, True where attention is allowed.
+
+    Row i (query) may attend to column j iff i == j or j == 0 (token 0 is the text token). The additive
+    form used in softmax is 0 where True and -inf where False.
+    """
+    allowed = torch.eye(n_tokens, dtype=torch.bool, device=device)
+    allowed[:, 0] = True
+    return allowed
+
+
+class TransformerLayer(nn.Module):
+    """Pre-norm transformer layer: x + MHA(LN(x), mask); x + MLP(LN(x)). Tokens (B, N, D)."""
+
+    def __init__(self, dim: int, heads: int, mlp_ratio: float = 4.0) -> None:
+        super().__init__()
+        self.heads = heads
+        self.norm1 = nn.LayerNorm(dim)
+        self.qkv = nn.Linear(dim, 3 * dim)
+        self.out = nn.Linear(dim, dim)
+        self.norm2 = nn.LayerNorm(dim)
+        hidden = int(dim * mlp_ratio)
+        self.mlp = nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Linear(hidden, dim))
+
+    def attention(self, x: torch.Tensor, allowed: torch.Tensor | None) -> torch.Tensor:
+        b, n, d = x.shape
+        q, k, v = self.qkv(x).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+        y = F.scaled_dot_product_attention(q, k, v, attn_mask=allowed)  # bool mask: True = attend
+        return self.out(y.transpose(1, 2).reshape(b, n, d))
+
+    def forward(self, x: torch.Tensor, allowed: torch.Tensor | None = None) -> torch.Tensor:
+        x = x + self.attention(self.norm1(x), allowed)
+        return x + self.mlp(self.norm2(x))
+
+
+class MaskedFusion(nn.Module):
+    """Fuse a pooled text embedding with final-layer image tokens into (B, 1 + L, D) tokens.
+
+    Proj_l, Proj_v: bias-free linear maps to D. With ``masked=False`` (ablations v1/v3/ViTSeg) the
+    layers use full self-attention.
+    """
+
+    def __init__(self, text_dim: int, vision_dim: int, dim: int, layers: int, heads: int,
+                 mlp_ratio: float = 4.0, masked: bool = True) -> None:
+        super().__init__()
+        self.masked = masked
+        self.proj_text = nn.Linear(text_dim, dim, bias=False)
+        self.proj_image = nn.Linear(vision_dim, dim, bias=False)
+        self.layers = nn.ModuleList(TransformerLayer(dim, heads, mlp_ratio) for _ in range(layers))
+        self.norm = nn.LayerNorm(dim)
+
+    def forward(self, text: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
+        """text (K, Dt), tokens (B, L, Dv) with B == K or B == 1 (broadcast) -> (K, 1 + L, D)."""
+        if tokens.shape[0] not in (1, text.shape[0]):
+            raise ValueError(f"image batch {tokens.shape[0]} must be 1 or equal to the prompt count {text.shape[0]}")
+        t = self.proj_text(text).unsqueeze(1)  # (K, 1, D)
+        v = self.proj_image(tokens)  # (B, L, D)
+        if v.shape[0] != t.shape[0]:
+            v = v.expand(t.shape[0], -1, -1)
+        x = torch.cat([t, v], dim=1)
+        allowed = fusion_attention_mask(x.shape[1], x.device) if self.masked else None
+        for layer in self.layers:
+            x = layer(x, allowed)
+        return self.norm(x)
