@@ -20,7 +20,7 @@ from langservo.geometry.homogeneous import direction_angle, homogeneous, line_fr
 _PIXEL_VARIANCE = 1.0 / 12.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SaliencyFeatures:
     """Point and line features of one region, in pixels (u right, v down).
 
@@ -47,6 +47,31 @@ class SaliencyFeatures:
     lost: bool = False
     reason: str = ""
     eigenvalues: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+
+    def __post_init__(self) -> None:
+        # Read-only float64 copies: features are shared (e.g. the carried object's, fixed for a
+        # whole servo run), so nobody may change them in place.
+        for name, shape in (("point", (2,)), ("line", (3,)), ("endpoints", (2, 2)), ("eigenvalues", (2,))):
+            arr = np.array(getattr(self, name), dtype=np.float64)
+            if arr.shape != shape:
+                raise ValueError(f"SaliencyFeatures.{name} must have shape {shape}, got {arr.shape}")
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    def to_dict(self) -> dict:
+        """JSON-friendly dict (lists and floats; NaN stays NaN) for logs."""
+        return {
+            "point": self.point.tolist(),
+            "line": self.line.tolist(),
+            "angle": self.angle,
+            "endpoints": self.endpoints.tolist(),
+            "elongation": self.elongation,
+            "area": self.area,
+            "confidence": self.confidence,
+            "lost": self.lost,
+            "reason": self.reason,
+            "eigenvalues": self.eigenvalues.tolist(),
+        }
 
     @property
     def homogeneous_point(self) -> np.ndarray:
