@@ -117,9 +117,20 @@ def test_bad_inputs_are_refused():
 
 def test_every_suite_row_builds_its_interactions():
     for row in load_tasks():
-        grasp = make_interaction("object-gripper", row.grasp_specs(), (W, H))
+        grasp = make_interaction(None, row.grasp_specs(), (W, H))
+        assert isinstance(grasp, ObjectGripperInteraction)
         assert grasp.errors(bar(30, 30, 0.7)) is not None
         if row.place_specs():
+            assert isinstance(make_interaction(None, row.place_specs(), (W, H)), ObjectObjectInteraction)
             place = make_interaction("object-object", row.place_specs(), (W, H), features=FeatureConfig(largest_component=True))
             err = place.errors(bar(30, 30, 0.7), bar(40, 50, 1.5, length=16))
             assert err is not None and err.vector.shape == (place.dim,)
+
+
+def test_geometry_needs_neither_torch_nor_the_simulator():
+    import subprocess
+    import sys
+
+    code = "import sys, langservo.geometry; print(sorted(m for m in ('torch', 'pybullet') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "[]"

@@ -22,6 +22,7 @@ from langservo.geometry.drawing import draw_constraints
 from langservo.geometry.features import SaliencyFeatures, gripper_features, saliency_features
 from langservo.geometry.homogeneous import (
     GeometryError,
+    direction_angle,
     homogeneous,
     line_angle,
     line_direction,
@@ -36,6 +37,7 @@ from langservo.geometry.interaction import (
     FeatureConfig,
     ObjectGripperInteraction,
     ObjectObjectInteraction,
+    interaction_for_specs,
     make_interaction,
 )
 from langservo.geometry.spec import CONSTRAINT_KINDS, FEATURE_SOURCES, ConstraintSpec
@@ -59,10 +61,12 @@ __all__ = [
     "TargetLostError",
     "constraint_errors",
     "constraint_for",
+    "direction_angle",
     "draw_constraints",
     "error_layout",
     "gripper_features",
     "homogeneous",
+    "interaction_for_specs",
     "l2l",
     "line_angle",
     "line_direction",

@@ -245,15 +245,27 @@ class ObjectObjectInteraction:
         return constraint_errors(self.specs, feats, self.l2l_summed)
 
 
+def interaction_for_specs(specs: Sequence[ConstraintSpec]) -> str:
+    """"object-object" when a constraint binds the carried object's features, else "object-gripper"."""
+    return "object-object" if any("carried" in (s.source, s.target) for s in specs) else "object-gripper"
+
+
 def make_interaction(
-    interaction: str,
+    interaction: str | None,
     specs: Sequence[ConstraintSpec],
     image_size: int | tuple[int, int],
     features: FeatureConfig = FeatureConfig(),
     l2l_summed: bool = False,
 ) -> ObjectGripperInteraction | ObjectObjectInteraction:
-    """The error builder for a plan's interaction type ("object-gripper" or "object-object", as
-    `TaskRow.interaction` gives it) and constraint list."""
+    """The error builder for one servo stage: its interaction type ("object-gripper" or
+    "object-object"; None infers it from the specs' sources) and constraint list.
+
+    Note that a plan's grasp stage is object-gripper even in an object-object task (the gripper
+    goes to the object to pick up, whose map is then the "target" map); its place stage is
+    object-object (carried map = l1, target map = l2).
+    """
+    if interaction is None:
+        interaction = interaction_for_specs(specs)
     if interaction == "object-gripper":
         return ObjectGripperInteraction(specs, image_size, features=features, l2l_summed=l2l_summed)
     if interaction == "object-object":
