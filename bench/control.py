@@ -1,0 +1,122 @@
+"""Benchmark of the servo controllers on the robot-free free-flying camera plant.
+
+Task: p2p + par on a random 3-D segment (midpoint to the image centre within 1 px, direction parallel
+to the image vertical within sine 0.01). Random starts: target in view, up to 40 degrees in-image
+rotation, up to 30% of the image off centre (see langservo.control.scenarios). The same starts are run
+with UIBVS (clean, and with 1 px noise + 10% dropped frames), waypoint mode, and calibrated IBVS.
+
+    python bench/control.py [--starts 200] [--seed 0] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable
+
+import numpy as np
+
+from langservo.control import CalibratedIBVS, ServoResult, UIBVS, UIBVSConfig, WaypointServo
+from langservo.control.config import IBVSConfig, WaypointConfig
+from langservo.control.plant import FreeFlyingCameraPlant, segment_ibvs_measure, segment_measure
+from langservo.control.scenarios import SegmentStartConfig, random_segment_plant
+
+TOLERANCE = np.array([1.0, 1.0, 0.01])  # px, px, sine
+
+
+def limit_violations(plant: FreeFlyingCameraPlant, max_velocity: float, max_step: float) -> int:
+    """Commands exceeding the velocity limits (robot's and configured) or the per-command step limit."""
+    vmax = np.minimum(plant.velocity_limits(), max_velocity)
+    bad = 0
+    for v, duration in plant.commands:
+        step_ok = np.all(np.abs(v) * duration <= max_step + 1e-12)
+        bad += int(not (np.all(np.abs(v) <= vmax + 1e-12) and step_ok))
+    return bad
+
+
+def run_starts(starts: int, seed: int, make: Callable[[FreeFlyingCameraPlant, SegmentStartConfig], ServoResult],
+               noise_px: float = 0.0, drop_rate: float = 0.0) -> dict:
+    scenario = SegmentStartConfig()
+    results: list[ServoResult] = []
+    violations = 0
+    for i in range(starts):
+        plant = random_segment_plant(np.random.default_rng(seed + i), scenario, noise_px=noise_px,
+                                     drop_rate=drop_rate, noise_rng=np.random.default_rng(10_000 + seed + i))
+        results.append(make(plant, scenario))
+        violations += limit_violations(plant, 0.5, 0.04)
+    converged = [r for r in results if r.converged]
+    return {
+        "rate": len(converged) / starts,
+        "median_iterations": float(np.median([r.iterations for r in converged])) if converged else float("nan"),
+        "failures": dict(Counter(str(r.reason) for r in results if not r.converged)),
+        "limit_violations": violations,
+        "median_exploration_moves": float(np.median([r.exploration_moves for r in results])),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--starts", type=int, default=200, help="number of random starts (default 200)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args(argv)
+    if args.starts < 1:
+        parser.error("--starts must be >= 1")
+
+    def uibvs(plant, sc):
+        return UIBVS(UIBVSConfig()).run(plant, segment_measure(plant, sc.goal_point(plant.intrinsics)), TOLERANCE)
+
+    def waypoint(plant, sc):
+        return WaypointServo(WaypointConfig()).run(plant, segment_measure(plant, sc.goal_point(plant.intrinsics)),
+                                                   TOLERANCE)
+
+    def ibvs(plant, sc):
+        return CalibratedIBVS(IBVSConfig()).run(plant, segment_ibvs_measure(plant, sc.goal_point(plant.intrinsics)),
+                                                TOLERANCE)
+
+    t0 = time.perf_counter()
+    clean = run_starts(args.starts, args.seed, uibvs)
+    noisy = run_starts(args.starts, args.seed, uibvs, noise_px=1.0, drop_rate=0.1)
+    way = run_starts(args.starts, args.seed, waypoint)
+    base = run_starts(args.starts, args.seed, ibvs)
+    out = {
+        "starts": args.starts,
+        "convergence_rate": clean["rate"],
+        "median_iterations": clean["median_iterations"],
+        "convergence_rate_noisy": noisy["rate"],
+        "median_iterations_noisy": noisy["median_iterations"],
+        "waypoint_convergence_rate": way["rate"],
+        "waypoint_median_iterations": way["median_iterations"],
+        "ibvs_convergence_rate": base["rate"],
+        "ibvs_median_iterations": base["median_iterations"],
+        "uibvs_over_ibvs_iterations": clean["median_iterations"] / base["median_iterations"],
+        "median_exploration_moves": clean["median_exploration_moves"],
+        "failures": {"clean": clean["failures"], "noisy": noisy["failures"], "waypoint": way["failures"],
+                     "ibvs": base["failures"]},
+        "limit_violations": clean["limit_violations"] + noisy["limit_violations"] + way["limit_violations"]
+        + base["limit_violations"],
+        "tolerance": {"p2p_px": 1.0, "par_sine": 0.01},
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"starts: {out['starts']}  (p2p < 1 px, par < 0.01)")
+        print(f"UIBVS clean   : {out['convergence_rate']:.1%} converged, median {out['median_iterations']:.0f} iterations"
+              f" (+{out['median_exploration_moves']:.0f} exploration moves)")
+        print(f"UIBVS noisy   : {out['convergence_rate_noisy']:.1%} converged (1 px noise, 10% drops), "
+              f"median {out['median_iterations_noisy']:.0f} iterations")
+        print(f"waypoint      : {out['waypoint_convergence_rate']:.1%} converged, median "
+              f"{out['waypoint_median_iterations']:.0f} waypoints")
+        print(f"calibrated IBVS: {out['ibvs_convergence_rate']:.1%} converged, median "
+              f"{out['ibvs_median_iterations']:.0f} iterations (UIBVS/IBVS = {out['uibvs_over_ibvs_iterations']:.2f})")
+        print(f"failures: {out['failures']}")
+        print(f"limit violations: {out['limit_violations']}   ({out['seconds']} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

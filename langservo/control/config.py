@@ -1,0 +1,148 @@
+"""Configuration of the servo controllers.
+
+Defaults are for an eye-in-hand arm servoed at about 10 Hz: `dt` = 0.1 s per control step, errors in
+pixels (points, lines) and sines (parallelism). Lengths are in the robot's controlled coordinates
+(rad for joints; m and rad for Cartesian axes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+FloatOrPerDof = float | Sequence[float]
+
+
+def per_dof(value: FloatOrPerDof, dof: int, name: str) -> np.ndarray:
+    """Broadcast a scalar or per-DoF setting to (dof,) and check it is positive and finite."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(dof, float(arr))
+    if arr.shape != (dof,):
+        raise ValueError(f"{name} has shape {arr.shape}; give one number or one per controlled axis ({dof})")
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"{name} must be positive and finite, got {arr.tolist()}")
+    return arr
+
+
+@dataclass(frozen=True)
+class AdaptiveGain:
+    """ViSP's adaptive gain: lambda(x) = (l0 - linf) exp(-slope0 x / (l0 - linf)) + linf.
+
+    `x` is the infinity norm of the tolerance-scaled error (1.0 = at tolerance). Large errors get
+    `gain_inf`, errors near zero get `gain_zero`; `slope_zero` is d lambda / dx at x = 0 (negative of).
+    Units of the gains: 1/s.
+    """
+
+    gain_zero: float = 4.0
+    gain_inf: float = 1.5
+    slope_zero: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.gain_zero <= 0 or self.gain_inf <= 0 or self.slope_zero < 0:
+            raise ValueError("adaptive gain needs gain_zero > 0, gain_inf > 0 and slope_zero >= 0")
+
+    def __call__(self, x: float) -> float:
+        span = self.gain_zero - self.gain_inf
+        if abs(span) < 1e-12:
+            return self.gain_inf
+        return float(span * np.exp(-self.slope_zero * x / span) + self.gain_inf)
+
+
+@dataclass(frozen=True)
+class UIBVSConfig:
+    """Uncalibrated IBVS with a Broyden-estimated visuomotor Jacobian.
+
+    Control law: qdot = -lambda J^+ e (damped least squares on the tolerance-scaled system, so that
+    pixel and sine rows are weighted by their tolerances).
+    """
+
+    dt: float = 0.1                        # s per control step (~10 Hz camera)
+    gain: float = 2.0                      # lambda, 1/s, when `adaptive_gain` is None
+    adaptive_gain: AdaptiveGain | None = None
+    # Exploratory initial Jacobian: one move per DoF of this size, then back to the start pose.
+    explore_step: FloatOrPerDof = 0.03     # rad or m (or rad for Cartesian rotations)
+    explore_central: bool = True           # central differences (+h, -h): independent noise per column
+    explore_samples: int = 1               # frames averaged at each exploration pose (noise)
+    # Broyden rank-1 update J <- J + alpha (de - J dq) dq^T / (dq^T dq).
+    broyden_alpha: float = 0.5
+    broyden_min_step: float = 0.004        # skip the update when |dq| is below this (noise dominates)
+    broyden_min_change: float = 3.0        # per row: update only if |J dq| or |de| >= this many tolerances
+    # Conditioning guard on the tolerance-scaled Jacobian.
+    max_condition: float = 1e4
+    max_rejected_updates: int = 10         # consecutive rejected updates before re-estimating
+    max_reestimations: int = 1             # exploratory re-estimations allowed per run
+    damping: float = 0.005                 # DLS damping, relative to the largest singular value
+    # Limits (the robot's own velocity limits are applied as well).
+    max_velocity: FloatOrPerDof = 0.5      # per DoF, units/s
+    max_step: FloatOrPerDof = 0.04         # per DoF and control step, units
+    # Termination.
+    max_iterations: int = 300
+    settle_steps: int = 3                  # consecutive valid frames within tolerance
+    divergence_steps: int = 10             # consecutive growing steps => diverged
+    divergence_margin: float = 1.0         # growth per step that counts, in tolerance units
+    max_lost_frames: int = 10              # consecutive lost frames tolerated
+
+    def __post_init__(self) -> None:
+        if self.dt <= 0:
+            raise ValueError(f"dt must be positive, got {self.dt}")
+        if self.gain <= 0:
+            raise ValueError(f"gain must be positive, got {self.gain}")
+        if not 0.0 <= self.broyden_alpha <= 1.0:
+            raise ValueError(f"broyden_alpha must be in [0, 1], got {self.broyden_alpha}")
+        for name in ("max_iterations", "settle_steps", "divergence_steps", "max_lost_frames", "explore_samples",
+                     "max_rejected_updates"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.max_reestimations < 0:
+            raise ValueError("max_reestimations must be >= 0")
+        if self.max_condition <= 1:
+            raise ValueError("max_condition must be > 1")
+        if self.damping < 0 or self.broyden_min_step < 0 or self.broyden_min_change < 0:
+            raise ValueError("damping and broyden_min_step must be >= 0")
+
+
+@dataclass(frozen=True)
+class WaypointConfig(UIBVSConfig):
+    """Waypoint ("move, wait, measure") mode: each step moves by a fraction of the Gauss-Newton step.
+
+    The increment dq = -step_fraction J^+ e (limited by `max_step`) is executed as a move at up to the
+    velocity limits, followed by `settle_time` s of standing still before the next frame.
+    """
+
+    step_fraction: float = 0.5
+    settle_time: float = 0.1
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 0.0 < self.step_fraction <= 1.0:
+            raise ValueError(f"step_fraction must be in (0, 1], got {self.step_fraction}")
+        if self.settle_time < 0:
+            raise ValueError("settle_time must be >= 0")
+
+
+@dataclass(frozen=True)
+class IBVSConfig:
+    """Calibrated IBVS baseline: v = -lambda L^+ e in the camera frame (Chaumette & Hutchinson 2006)."""
+
+    dt: float = 0.1
+    gain: float = 2.0
+    adaptive_gain: AdaptiveGain | None = None
+    damping: float = 0.0
+    max_velocity: FloatOrPerDof = 0.5
+    max_step: FloatOrPerDof = 0.04
+    max_iterations: int = 300
+    settle_steps: int = 3
+    divergence_steps: int = 10
+    divergence_margin: float = 1.0
+    max_lost_frames: int = 10
+    max_condition: float = 1e6
+
+    def __post_init__(self) -> None:
+        if self.dt <= 0 or self.gain <= 0:
+            raise ValueError("dt and gain must be positive")
+        for name in ("max_iterations", "settle_steps", "divergence_steps", "max_lost_frames"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")

@@ -1,0 +1,113 @@
+"""Bookkeeping shared by the servo loops: tolerance checks, settling, divergence and lost frames."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from langservo.control.types import ServoStatus
+from langservo.robot import Robot
+
+Measure = Callable[[], "np.ndarray | None"]
+
+
+def check_tolerance(tolerance: np.ndarray) -> np.ndarray:
+    """(M,) positive finite per-component tolerances."""
+    tol = np.asarray(tolerance, dtype=float).reshape(-1)
+    if tol.size == 0:
+        raise ValueError("tolerance is empty; give one threshold per error component")
+    if not np.all(np.isfinite(tol)) or np.any(tol <= 0):
+        raise ValueError(f"tolerance must be positive and finite per component, got {tol.tolist()}")
+    return tol
+
+
+def check_error(error: np.ndarray, size: int) -> np.ndarray:
+    """The measured error as a float (size,) array, or a clear error when measure() returned junk."""
+    e = np.asarray(error, dtype=float).reshape(-1)
+    if e.shape != (size,):
+        raise ValueError(
+            f"measure() returned an error of {e.size} components but tolerance has {size}; "
+            "the stacked error and the tolerances must describe the same constraints"
+        )
+    if not np.all(np.isfinite(e)):
+        raise ValueError(f"measure() returned a non-finite error {e.tolist()}; return None for a lost target")
+    return e
+
+
+class ServoMonitor:
+    """Tracks settling (all |e_i| <= tol_i for `settle_steps` valid frames), divergence and loss.
+
+    Divergence is judged on the tolerance-scaled norm ||e / tol||: a step counts as growth only if the
+    norm rises by more than `divergence_margin` tolerance units, so measurement noise near the goal
+    does not read as divergence. Lost frames neither extend nor break the settling streak: they carry
+    no information and the robot holds still during them.
+    """
+
+    def __init__(self, tolerance: np.ndarray, settle_steps: int, divergence_steps: int,
+                 divergence_margin: float, max_lost_frames: int) -> None:
+        self.tolerance = tolerance
+        self.settle_steps = settle_steps
+        self.divergence_steps = divergence_steps
+        self.divergence_margin = divergence_margin
+        self.max_lost_frames = max_lost_frames
+        self._settled = 0
+        self._growing = 0
+        self._lost = 0
+        self._last_norm: float | None = None
+
+    def scaled_norm(self, error: np.ndarray) -> float:
+        return float(np.linalg.norm(error / self.tolerance))
+
+    def on_lost(self) -> ServoStatus | None:
+        """Register a lost frame; TARGET_LOST once more than `max_lost_frames` in a row."""
+        self._lost += 1
+        return ServoStatus.TARGET_LOST if self._lost > self.max_lost_frames else None
+
+    def on_error(self, error: np.ndarray) -> ServoStatus | None:
+        """Register a valid frame; CONVERGED, DIVERGED or None (keep going)."""
+        self._lost = 0
+        within = bool(np.all(np.abs(error) <= self.tolerance))
+        self._settled = self._settled + 1 if within else 0
+        if self._settled >= self.settle_steps:
+            return ServoStatus.CONVERGED
+        norm = self.scaled_norm(error)
+        if self._last_norm is not None and norm > self._last_norm + self.divergence_margin:
+            self._growing += 1
+        else:
+            self._growing = 0
+        self._last_norm = norm
+        return ServoStatus.DIVERGED if self._growing >= self.divergence_steps else None
+
+    def reset_motion(self) -> None:
+        """Forget the divergence history (after the robot moved outside the loop, e.g. exploring)."""
+        self._growing = 0
+        self._last_norm = None
+
+
+def hold_still(robot: Robot, dt: float) -> np.ndarray:
+    """Command zero velocity for one frame (what the controller does while the target is lost)."""
+    zero = np.zeros(robot.dof)
+    robot.command_velocity(zero, dt)
+    return zero
+
+
+def measure_holding(robot: Robot, measure: Measure, dt: float, max_lost_frames: int,
+                    samples: int = 1) -> np.ndarray | None:
+    """Average `samples` valid measurements, holding still through lost frames.
+
+    Returns None when more than `max_lost_frames` consecutive frames are lost.
+    """
+    values: list[np.ndarray] = []
+    lost = 0
+    while len(values) < samples:
+        e = measure()
+        if e is None:
+            lost += 1
+            if lost > max_lost_frames:
+                return None
+            hold_still(robot, dt)
+            continue
+        lost = 0
+        values.append(np.asarray(e, dtype=float).reshape(-1))
+    return np.mean(values, axis=0)
