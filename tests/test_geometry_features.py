@@ -225,3 +225,12 @@ def test_features_are_read_only_and_serialisable():
     assert d["lost"] is False and len(d["line"]) == 3 and d["point"] == f.point.tolist()
     with pytest.raises(ValueError, match="shape"):
         SaliencyFeatures(point=np.zeros(3), line=np.zeros(3), angle=0.0, endpoints=np.zeros((2, 2)), elongation=1.0, area=1.0, confidence=1.0)
+
+
+def test_boolean_masks_work_like_binary_maps():
+    # oracle perception hands over ground-truth bool masks
+    S = render_ellipse(40, 50, 20, 6, 1.0) >= 0.5
+    f = saliency_features(S)
+    g = saliency_features(S.astype(np.float32))
+    np.testing.assert_allclose(f.point, g.point)
+    assert f.confidence == 1.0 and f.angle == g.angle

@@ -77,7 +77,8 @@ class Constraint(Protocol):
 
     name: str
     dim: int
-    units: tuple[str, ...]
+    units: tuple[str, ...]  # per component: "px" or "sine"
+    labels: tuple[str, ...]  # per component, e.g. ("du", "dv")
 
     def error(self, source: SaliencyFeatures, target: SaliencyFeatures) -> np.ndarray:
         """Error of `source` features against `target` features, shape (dim,)."""

@@ -195,7 +195,7 @@ class ObjectObjectInteraction:
             out["carried"] = self.carried
         if self.target is not None:
             out["target"] = self.target
-        if self.image_size is not None:
+        if self.image_size is not None and any("gripper" in (s.source, s.target) for s in self.specs):
             out["gripper"] = gripper_features(*self.image_size)
         return out
 
