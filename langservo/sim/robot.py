@@ -1,0 +1,324 @@
+"""SimRobot: the simulated Panda behind the `langservo.robot.Robot` protocol.
+
+The arm is moved kinematically: each command is integrated in small sub-steps; every sub-step
+solves inverse kinematics for the new hand pose, sets the joints (resetJointState, plus position
+motors holding them there) and runs the physics steps for that time, so objects, the grasped
+object, doors and particles move under real physics while the arm follows exactly.
+
+Grasping (documented choice): `close_gripper` drives the fingers closed with a force until they
+stall; if an object link is then touched by both fingers (or by one finger while the gripper
+stalled open by more than 3 mm), a fixed constraint between the hand and that link is created at
+their current relative pose, so the object is held rigidly until `open_gripper` removes it. The
+friction of the fingers alone would let light objects slip under the kinematic arm.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pybullet as pb
+from scipy.spatial.transform import Rotation
+
+from langservo.robot import ControlSpace
+from langservo.sim import panda
+from langservo.sim.camera import camera_in_hand
+from langservo.sim.config import SimRobotConfig
+
+if TYPE_CHECKING:
+    from langservo.sim.world import SimWorld
+
+AXES = ("vx", "vy", "vz", "wx", "wy", "wz")
+# Tool frame axes in the hand frame: x = hand y, y = -hand x, z = hand z (camera axes without pitch).
+R_HAND_TOOL = np.column_stack([[0, 1, 0], [-1, 0, 0], [0, 0, 1]]).astype(float)
+
+
+@dataclass
+class Pose:
+    """Rigid pose: R (3,3) rotation frame->world, t (3,) m."""
+
+    R: np.ndarray
+    t: np.ndarray
+
+    def compose(self, other: "Pose") -> "Pose":
+        return Pose(self.R @ other.R, self.t + self.R @ other.t)
+
+    def inverse(self) -> "Pose":
+        return Pose(self.R.T, -self.R.T @ self.t)
+
+    @property
+    def quat(self) -> tuple[float, float, float, float]:
+        x, y, z, w = Rotation.from_matrix(self.R).as_quat()
+        return (float(x), float(y), float(z), float(w))
+
+    @staticmethod
+    def from_pb(pos, orn) -> "Pose":
+        return Pose(np.array(pb.getMatrixFromQuaternion(orn)).reshape(3, 3), np.asarray(pos, dtype=float))
+
+    def matrix(self) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = self.R
+        T[:3, 3] = self.t
+        return T
+
+
+@dataclass
+class Grasp:
+    body: int
+    link: int
+    constraint: int
+
+
+class SimRobot:
+    """Panda with eye-in-hand camera and parallel gripper in a `SimWorld`.
+
+    Implements `langservo.robot.Robot`. Cartesian mode integrates the executed camera (or tool)
+    frame motion of `command_velocity` along `axes` for `positions()` (moves made by primitives and
+    resets are not added: they are not servo motion); joint mode exposes the 7 arm joints.
+    """
+
+    def __init__(self, world: "SimWorld", body: int, config: SimRobotConfig) -> None:
+        self._world = world
+        self._cid = world.client
+        self.body = body
+        self.config = config
+        R_hc, t_hc = camera_in_hand(world.camera)
+        self._hand_cam = Pose(R_hc, t_hc)
+        self._hand_tool = Pose(R_HAND_TOOL, np.asarray(world.camera.grasp_point, dtype=float))
+        self._integrated = np.zeros(len(config.axes)) if config.control_space == "cartesian" else None
+        self._axis_idx = [AXES.index(a) for a in config.axes] if config.control_space == "cartesian" else []
+        self.grasp: Grasp | None = None
+        self._finger_target = panda.FINGER_OPEN
+        self._q_hold = np.array(panda.HOME_Q)
+        self.reset_joints(panda.HOME_Q)
+
+    # --- protocol -------------------------------------------------------------------------------
+
+    @property
+    def control_space(self) -> ControlSpace:
+        return self.config.control_space
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        if self.config.control_space == "joint":
+            return tuple(f"panda_joint{i + 1}" for i in panda.ARM_JOINTS)
+        return self.config.axes
+
+    @property
+    def dof(self) -> int:
+        return len(self.axis_names)
+
+    def positions(self) -> np.ndarray:
+        if self.config.control_space == "joint":
+            return self.joint_positions()
+        assert self._integrated is not None
+        return self._integrated.copy()
+
+    def velocity_limits(self) -> np.ndarray:
+        if self.config.control_space == "joint":
+            return np.full(7, self.config.max_joint)
+        return np.array([self.config.max_linear if a.startswith("v") else self.config.max_angular
+                         for a in self.config.axes])
+
+    def command_velocity(self, velocity: np.ndarray, duration: float) -> None:
+        v = np.asarray(velocity, dtype=float).reshape(-1)
+        if v.shape != (self.dof,):
+            raise ValueError(f"velocity must have shape ({self.dof},) for axes {self.axis_names}, got {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"velocity has non-finite entries: {v}")
+        if duration < 0 or not math.isfinite(duration):
+            raise ValueError(f"duration must be a finite non-negative number of seconds, got {duration}")
+        v = np.clip(v, -self.velocity_limits(), self.velocity_limits())
+        n = max(1, math.ceil(duration / self.config.ik_substep - 1e-9))
+        dt = duration / n
+        for _ in range(n):
+            if self.config.control_space == "joint":
+                q = np.clip(self.joint_positions() + v * dt, panda.Q_LOWER, panda.Q_UPPER)
+                self._set_arm(q)
+            else:
+                self._cartesian_substep(v, dt)
+            self._world.step_time(dt)
+
+    def stop(self) -> None:
+        # Kinematic arm: it holds the last pose; nothing is in motion between commands.
+        self._set_arm(self.joint_positions())
+
+    def camera_image(self) -> np.ndarray:
+        return self._world.observe().rgb
+
+    def open_gripper(self) -> None:
+        self.release()
+        self._drive_fingers(panda.FINGER_OPEN, max_time=0.6)
+
+    def close_gripper(self) -> None:
+        self._drive_fingers(0.0, max_time=0.8)
+        if self.config.hold_with_constraint and self.grasp is None:
+            self._attach_contact()
+
+    # --- kinematics -----------------------------------------------------------------------------
+
+    def joint_positions(self) -> np.ndarray:
+        return np.array([pb.getJointState(self.body, j, physicsClientId=self._cid)[0] for j in panda.ARM_JOINTS])
+
+    def finger_width(self) -> float:
+        """Distance between the fingers (m)."""
+        return float(sum(pb.getJointState(self.body, j, physicsClientId=self._cid)[0] for j in panda.FINGER_JOINTS))
+
+    def hand_pose(self) -> Pose:
+        st = pb.getLinkState(self.body, panda.HAND_LINK, computeForwardKinematics=True, physicsClientId=self._cid)
+        return Pose.from_pb(st[4], st[5])
+
+    def camera_pose(self) -> Pose:
+        """Camera frame (OpenCV axes) in the world."""
+        return self.hand_pose().compose(self._hand_cam)
+
+    def tool_pose(self) -> Pose:
+        """Tool frame at the gripper point (x = image right, y = image down, z along the fingers)."""
+        return self.hand_pose().compose(self._hand_tool)
+
+    def hand_from_camera(self, cam: Pose) -> Pose:
+        return cam.compose(self._hand_cam.inverse())
+
+    def hand_from_tool(self, tool: Pose) -> Pose:
+        return tool.compose(self._hand_tool.inverse())
+
+    def reset_joints(self, q: np.ndarray | tuple[float, ...], fingers: float | None = None) -> None:
+        """Teleport the arm (and optionally each finger, m) without physics; resets integration."""
+        self._set_arm(np.asarray(q, dtype=float))
+        if fingers is not None:
+            self._finger_target = fingers
+        for j in panda.FINGER_JOINTS:
+            pb.resetJointState(self.body, j, self._finger_target, physicsClientId=self._cid)
+        self._hold_fingers()
+
+    def solve_ik(self, hand: Pose, iterations: int = 4) -> tuple[np.ndarray, float, float]:
+        """Arm joints reaching `hand` (starting from the current joints; the arm is left there).
+
+        Returns (q (7,), position error m, rotation error rad).
+        """
+        q = self.joint_positions()
+        quat = hand.quat
+        for _ in range(iterations):
+            sol = pb.calculateInverseKinematics(
+                self.body, panda.HAND_LINK, hand.t.tolist(), quat,
+                lowerLimits=list(panda.Q_LOWER) + [0, 0], upperLimits=list(panda.Q_UPPER) + [0.04, 0.04],
+                jointRanges=[u - lo for lo, u in zip(panda.Q_LOWER, panda.Q_UPPER)] + [0.04, 0.04],
+                restPoses=list(q) + [0.04, 0.04], maxNumIterations=60, residualThreshold=1e-5,
+                physicsClientId=self._cid)
+            q = np.clip(np.array(sol[:7]), panda.Q_LOWER, panda.Q_UPPER)
+            self._set_arm(q)
+            now = self.hand_pose()
+            dp = float(np.linalg.norm(now.t - hand.t))
+            dr = float(np.linalg.norm(Rotation.from_matrix(now.R.T @ hand.R).as_rotvec()))
+            if dp < 5e-4 and dr < 5e-3:
+                break
+        return q, dp, dr
+
+    def move_hand_to(self, hand: Pose, duration: float = 0.0, max_step: float = 0.01) -> tuple[float, float]:
+        """Move the hand along a straight line/slerp to `hand` (sim kinematics, for primitives).
+
+        Interpolates in pieces of at most `max_step` m / 5*max_step rad, stepping physics for
+        `duration` s overall (at least one physics step per piece). Returns the final (m, rad) error.
+        """
+        start = self.hand_pose()
+        dist = float(np.linalg.norm(hand.t - start.t))
+        rot = Rotation.from_matrix(start.R.T @ hand.R)
+        ang = float(np.linalg.norm(rot.as_rotvec()))
+        n = max(1, math.ceil(max(dist / max_step, ang / (5 * max_step))))
+        err = (0.0, 0.0)
+        for k in range(1, n + 1):
+            a = k / n
+            R = start.R @ Rotation.from_rotvec(rot.as_rotvec() * a).as_matrix()
+            _, dp, dr = self.solve_ik(Pose(R, start.t + a * (hand.t - start.t)))
+            err = (dp, dr)
+            self._world.step_time(max(duration / n, self._world.config.time_step))
+        return err
+
+    # --- internals ------------------------------------------------------------------------------
+
+    def _frame_pose(self) -> Pose:
+        return self.camera_pose() if self.config.frame == "camera" else self.tool_pose()
+
+    def _cartesian_substep(self, v: np.ndarray, dt: float) -> None:
+        twist = np.zeros(6)
+        twist[self._axis_idx] = v
+        before = self._frame_pose()
+        target = Pose(before.R @ Rotation.from_rotvec(twist[3:] * dt).as_matrix(), before.t + before.R @ twist[:3] * dt)
+        hand = target.compose((self._hand_cam if self.config.frame == "camera" else self._hand_tool).inverse())
+        self.solve_ik(hand, iterations=3)
+        after = self._frame_pose()
+        executed = np.concatenate([before.R.T @ (after.t - before.t),
+                                   Rotation.from_matrix(before.R.T @ after.R).as_rotvec()])
+        assert self._integrated is not None
+        self._integrated += executed[self._axis_idx]
+
+    def _set_arm(self, q: np.ndarray) -> None:
+        for j, qj in zip(panda.ARM_JOINTS, q):
+            pb.resetJointState(self.body, j, float(qj), physicsClientId=self._cid)
+        self._q_hold = np.asarray(q, dtype=float)
+        pb.setJointMotorControlArray(self.body, list(panda.ARM_JOINTS), pb.POSITION_CONTROL,
+                                     targetPositions=self._q_hold.tolist(), forces=[500.0] * 7,
+                                     physicsClientId=self._cid)
+
+    def _hold_fingers(self) -> None:
+        pb.setJointMotorControlArray(self.body, list(panda.FINGER_JOINTS), pb.POSITION_CONTROL,
+                                     targetPositions=[self._finger_target] * 2,
+                                     forces=[self.config.gripper_force] * 2, physicsClientId=self._cid)
+
+    def _drive_fingers(self, target: float, max_time: float) -> None:
+        self._finger_target = target
+        self._hold_fingers()
+        steps = max(1, int(max_time / self._world.config.time_step))
+        last = self.finger_width()
+        stalled = 0
+        for k in range(steps):
+            self._world.step_physics(1)
+            if k % 6 == 5:
+                w = self.finger_width()
+                stalled = stalled + 1 if abs(w - last) < 2e-4 else 0
+                last = w
+                if abs(w - 2 * target) < 1e-3 or stalled >= 3:
+                    break
+
+    def _attach_contact(self) -> None:
+        touch: dict[tuple[int, int], set[int]] = {}
+        for finger in (panda.LEFT_FINGER, panda.RIGHT_FINGER):
+            for c in pb.getContactPoints(bodyA=self.body, linkIndexA=finger, physicsClientId=self._cid):
+                if c[2] in self._world.static_bodies or c[2] == self.body:
+                    continue
+                touch.setdefault((c[2], c[4]), set()).add(finger)
+        if not touch:
+            return
+        both = [k for k, f in touch.items() if len(f) == 2]
+        if both:
+            body, link = both[0]
+        elif self.finger_width() > 0.003:
+            body, link = next(iter(touch))
+        else:
+            return
+        hand = self.hand_pose()
+        if link == -1:
+            pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=self._cid)
+        else:
+            st = pb.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=self._cid)
+            pos, orn = st[4], st[5]
+        obj = Pose.from_pb(pos, orn)
+        rel = hand.inverse().compose(obj)  # object frame in the hand frame
+        cid = pb.createConstraint(self.body, panda.HAND_LINK, body, link, pb.JOINT_FIXED, [0, 0, 0],
+                                  parentFramePosition=rel.t.tolist(), childFramePosition=[0, 0, 0],
+                                  parentFrameOrientation=rel.quat, childFrameOrientation=[0, 0, 0, 1],
+                                  physicsClientId=self._cid)
+        pb.changeConstraint(cid, maxForce=300.0, physicsClientId=self._cid)
+        self.grasp = Grasp(body, link, cid)
+
+    def release(self) -> None:
+        """Remove the grasp constraint (if any) without moving the fingers."""
+        if self.grasp is not None:
+            pb.removeConstraint(self.grasp.constraint, physicsClientId=self._cid)
+            self.grasp = None
+
+    def holding(self) -> tuple[int, int] | None:
+        """(body id, link index) of the held object, or None."""
+        return None if self.grasp is None else (self.grasp.body, self.grasp.link)
