@@ -153,11 +153,12 @@ class FreeFlyingCameraPlant(_CameraPlant):
 class PlanarArmPlant(_CameraPlant):
     """3R planar arm in the world x-y plane at `height`, camera at the end effector looking down.
 
-    Joint space: q (3,) rad. The end effector sits at the tip of the links; the camera's x axis is the
+    Joint space: q (3,) rad (default start well away from the stretched-arm singularity q2 = 0).
+    The end effector sits at the tip of the links; the camera's x axis is the
     last link's direction, so joint motion translates and rotates the image (a nonlinear J(q)).
     """
 
-    def __init__(self, intrinsics: CameraIntrinsics, points_world: np.ndarray, q0: Sequence[float] = (0.3, 0.8, -0.6),
+    def __init__(self, intrinsics: CameraIntrinsics, points_world: np.ndarray, q0: Sequence[float] = (0.0, 1.6, -1.0),
                  link_lengths: Sequence[float] = (0.35, 0.30, 0.10), height: float = 0.45,
                  velocity_limits: Sequence[float] = (1.0, 1.0, 1.5),
                  noise_px: float = 0.0, drop_rate: float = 0.0, rng: np.random.Generator | None = None) -> None:
