@@ -68,6 +68,14 @@ def test_reworded_file_has_two_per_row_and_rule_accuracy_meets_target(planner):
         ("pour the pepper from the bottle onto the plate", "grasp-and-pour", "pepper bottle", "plate"),
         ("pour the water from the green bottle into the bowl", "grasp-and-pour", "green bottle", "bowl"),
         ("pick up the pepper bottle and pour it over the plate", "grasp-and-pour", "pepper bottle", "plate"),
+        ("pour pepper over the plate using the bottle", "grasp-and-pour", "pepper bottle", "plate"),
+        ("pick the kitchen knife up by the handle", "reach-and-grasp", "handle of the kitchen knife", None),
+        ("grip the screwdriver at its handle", "reach-and-grasp", "handle of the screwdriver", None),
+        ("grab hold of the banana", "reach-and-grasp", "banana", None),
+        ("move the carrot over to the plate", "pick-and-place", "carrot", "plate"),
+        ("the lemon into the bowl", "pick-and-place", "lemon", "bowl"),
+        ("open the closet's right-hand door", "pull-open", "right closet handle", None),
+        ("slide the drawer open", "pull-open", "drawer handle", None),
     ],
 )
 def test_parse_forms(text, context, obj, target):
@@ -105,6 +113,7 @@ def test_kind_table_longest_match_and_extension():
     assert table.kind_of("glass cup").name == "tall-glass"
     assert table.kind_of("plastic cup").name == "cup"
     assert table.kind_of("forks").name == "elongated"
+    assert table.kind_of("can of red soda").name == "cylinder"  # rightmost known noun when the end is unknown
     assert table.kind_of("gizmo").name == "compact"  # unknown -> default (p2p)
     strict = KindTable(kinds=table.kinds, nouns=table.nouns, default_kind=None)
     with pytest.raises(UnknownObjectError, match="gizmo"):

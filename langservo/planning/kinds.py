@@ -241,11 +241,14 @@ class KindTable:
     def match(self, noun_phrase: str) -> tuple[str | None, ObjectKind | None]:
         """(matched noun, kind) for the longest table noun that ends the phrase, or (None, None)."""
         words = _norm(noun_phrase).split()
-        for n in range(min(self._max_words, len(words)), 0, -1):
-            tail = words[-n:]
-            for candidate in (" ".join(tail), " ".join(tail[:-1] + [_singular(tail[-1])])):
-                if candidate in self.nouns:
-                    return candidate, self.kinds[self.nouns[candidate]]
+        # The head noun ends an English noun phrase; when the last words are unknown ("can of red
+        # soda"), fall back to the rightmost known noun before them.
+        for end in range(len(words), 0, -1):
+            for n in range(min(self._max_words, end), 0, -1):
+                tail = words[end - n : end]
+                for candidate in (" ".join(tail), " ".join(tail[:-1] + [_singular(tail[-1])])):
+                    if candidate in self.nouns:
+                        return candidate, self.kinds[self.nouns[candidate]]
         return None, None
 
     def kind_of(self, noun_phrase: str) -> ObjectKind:

@@ -72,17 +72,20 @@ _POLITE_SUFFIXES = ("please", "for me", "now", "thanks", "thank you", "carefully
 _DETERMINERS = frozenset("the a an this that these those my your its his her their our some one".split())
 
 _GRASP_VERBS = (
-    "pick up", "pick", "grasp", "grab", "take hold of", "take", "get hold of", "get", "grip", "seize",
+    "pick up", "pick", "grasp", "grab hold of", "grab", "take hold of", "take", "get hold of", "get", "grip", "seize",
     "hold", "lift up", "lift", "fetch", "reach for", "reach", "collect", "retrieve", "catch", "snatch",
 )
 _PLACE_VERBS = (
     "put", "place", "drop", "set", "move", "transfer", "lay", "throw", "toss", "insert", "bring",
-    "carry", "deposit", "pop", "load", "stick", "store", "stow", "return", "slide",
+    "carry", "deposit", "pop", "load", "stick", "store", "stow", "return", "slide", "dunk", "dip", "hang",
 )
 _POUR_VERBS = ("pour out", "pour", "sprinkle", "shake out", "shake", "dispense", "empty", "tip")
-_OPEN_VERBS = ("pull open", "slide open", "swing open", "open up", "open", "pull out", "pull")
+_OPEN_VERBS = ("pull open", "slide open", "swing open", "open up", "open", "pull out", "pull", "slide")
 
-_PLACE_PREPS = ("in to", "into", "inside of", "inside", "in", "on to", "onto", "on top of", "on", "to", "over", "onto", "at")
+_PLACE_PREPS = (
+    "in to", "into", "inside of", "inside", "in", "on to", "onto", "on top of", "on", "to", "over to", "over into",
+    "over onto", "over", "at",
+)
 _POUR_PREPS = ("on to", "onto", "in to", "into", "on top of", "on", "over", "in", "to", "across")
 _LOCATIVE_PREPS = (
     "in", "on", "from", "inside", "at", "near", "next to", "beside", "by", "out of", "off", "lying on",
@@ -114,10 +117,13 @@ _GRASP_THEN_POUR_RE = re.compile(
     rf"^(?:{_alt(_GRASP_VERBS)}) (?P<vessel>.+?)(?: up)? (?:and )?(?:then )?(?:{_alt(_POUR_VERBS)})(?: {_PRONOUNS})?"
     rf"(?: (?:its )?(?:content|contents))?(?: out)? (?:{_alt(_POUR_PREPS)}) (?P<target>.+)$"
 )
+# Verbless "the lemon into the bowl": only with prepositions that cannot end a noun phrase.
+_VERBLESS_PLACE_RE = re.compile(r"^(?P<obj>.+?) (?:into|onto|in to|on to|inside) (?P<target>.+)$")
+_RELATIVE_RE = re.compile(r" (?:that|which|who) (?:is|are|has|have|looks|'s)\b.*$")
 _OPEN_RE = re.compile(rf"^(?:{_alt(_OPEN_VERBS)}) (?P<what>.+?)(?: open| out)?$")
 _LOCATIVE_RE = re.compile(rf" (?:{_alt(_LOCATIVE_PREPS)})(?: .*)?$")
 _HANDLE_OF_RE = re.compile(r"^(?:handle|grip|handle part) of (?P<owner>.+)$")
-_BY_HANDLE_RE = re.compile(r"^(?P<owner>.+?) by (?:its |the |his |her |their )?(?:handle|grip)$")
+_BY_HANDLE_RE = re.compile(r"^(?P<owner>.+?) (?:by|at) (?:its |the |his |her |their )?(?:handle|grip)$")
 _POSSESSIVE_HANDLE_RE = re.compile(r"^(?P<owner>.+?)'s (?:handle|grip)$")
 
 
@@ -152,7 +158,9 @@ def noun_phrase(text: str) -> str:
 
 
 def kind_phrase(obj: str) -> str:
-    """The phrase whose words give the kind: "handle of the spoon" -> "spoon handle"."""
+    """The phrase whose words give the kind: "handle of the spoon" -> "spoon handle",
+    "bottle that is brown" -> "bottle"."""
+    obj = _RELATIVE_RE.sub("", obj)
     m = _HANDLE_OF_RE.match(obj)
     return f"{noun_phrase(m['owner'])} handle" if m else obj
 
@@ -164,7 +172,8 @@ def _strip_locative(phrase: str) -> str:
 
 def _object_phrase(raw: str, locative: bool) -> str:
     """Noun phrase of a grasped/carried object, handles spelled out as 'handle of X'."""
-    phrase = noun_phrase(raw)
+    # "pick the knife up by the handle": the particle sits between object and modifier
+    phrase = noun_phrase(re.sub(r"\bup (?=(?:by|from|off|out of|at|in|on|with)\b)", "", raw))
     # Handles are checked before the locative strip, which would cut "spoon by its handle" to "spoon".
     m = _BY_HANDLE_RE.match(phrase) or _POSSESSIVE_HANDLE_RE.match(phrase) or _HANDLE_OF_RE.match(phrase)
     if m:
@@ -176,7 +185,7 @@ def _object_phrase(raw: str, locative: bool) -> str:
 
 def _fixture_handle(what: str) -> str | None:
     """'left closet door' / 'closet's left door' / 'door of the left closet' -> 'left closet handle'."""
-    words = [w.removesuffix("'s") for w in noun_phrase(what).split()]
+    words = [w.removesuffix("'s").removesuffix("-hand") for w in noun_phrase(what).split()]
     words = [w for w in words if w not in {"of", "on", "handle", "knob"} and w not in _DETERMINERS]
     fixture = next((f for f in _FIXTURES if f in words or f + "s" in words), None)
     if fixture is None:
@@ -223,12 +232,19 @@ def parse_instruction(text: str, kinds: KindTable | None = None) -> ParsedInstru
     m = _GRASP_RE.match(t)
     if m:
         return _checked(text, ParsedInstruction("reach-and-grasp", _object_phrase(m["obj"], locative=True)))
+    m = _VERBLESS_PLACE_RE.match(t)
+    if m and len(m["obj"].split()) <= 4:  # a short object phrase, not a sentence with a verb we lack
+        obj = _object_phrase(m["obj"], locative=False)
+        return _checked(text, ParsedInstruction("pick-and-place", obj, noun_phrase(m["target"])))
     raise InstructionError(text, "no known verb pattern matched")
 
 
 def _pour(content: str, vessel: str | None, target: str, kinds: KindTable) -> ParsedInstruction:
     """Carried object of a pour: the vessel ("the pepper" + "the bottle" -> "pepper bottle")."""
     content_np = noun_phrase(content)
+    using = re.match(r"^(?P<target>.+?) (?:using|with) (?P<vessel>.+)$", target)
+    if using and vessel is None:  # "pour pepper over the plate using the bottle"
+        target, vessel = using["target"], using["vessel"]
     if vessel:
         vessel_np = noun_phrase(vessel)
         # A bare vessel ("the bottle") takes the content's name, as in the table's "the pepper bottle".
