@@ -76,6 +76,8 @@ def test_cli_plan_and_plan_eval(capsys, tmp_path):
 
     assert main(["plan", "dance a jig"]) == 1
     assert "understands" in capsys.readouterr().err
+    assert main(["plan", "grasp the apple", "--image", str(tmp_path / "none.png")]) == 1
+    assert "does not exist" in capsys.readouterr().err
 
     kinds = tmp_path / "kinds.json"
     kinds.write_text(json.dumps({"nouns": {"gizmo": "long"}}))

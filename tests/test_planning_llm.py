@@ -195,11 +195,11 @@ def test_cli_plan_with_llm_and_image(server, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("LANGSERVO_LLM_BASE_URL", server.base_url)
     monkeypatch.setenv("LANGSERVO_LLM_MODEL", "env-model")
     server.queue((500, {"error": "boom"}, 0.0))
-    rc = main(["plan", "grasp the banana", "--planner", "llm", "--fallback", "rules"])
+    rc = main(["plan", "grasp the banana", "--planner", "llm", "--fallback", "rules", "--no-json-mode"])
     captured = capsys.readouterr()
     assert rc == 0 and "fell back to rules" in captured.err
     assert {c["kind"] for c in json.loads(captured.out)["grasp_constraints"]} == {"p2p", "par"}
-    assert server.requests[-1]["model"] == "env-model"
+    assert server.requests[-1]["model"] == "env-model" and "response_format" not in server.requests[-1]
 
     server.queue((500, {"error": "boom"}, 0.0))
     assert main(["plan", "grasp the banana", "--planner", "llm"]) == 1
@@ -228,3 +228,19 @@ def test_plan_eval_with_llm_planner(server):
     assert report.tasks[1].prompts_match is False  # strawberry row got the lemon prompt
     assert report.reworded_accuracy is None
     assert {r.table_row: r.accuracy for r in report.rows} == {6: 1.0, 1: 0.0}
+
+
+def test_content_parts_answer_and_make_planner(server, monkeypatch):
+    from langservo.planning import RulePlanner, make_planner
+
+    server.queue((200, {"choices": [{"message": {"role": "assistant",
+                                                 "content": [{"type": "text", "text": GOOD}]}}]}, 0.0))
+    assert planner_for(server).plan("put the lemon in the bowl").context == "pick-and-place"
+    assert isinstance(make_planner("rules"), RulePlanner)
+    for var in ("OPENAI_API_KEY", "OPENAI_BASE_URL", "LANGSERVO_LLM_BASE_URL", "LANGSERVO_LLM_MODEL"):
+        monkeypatch.delenv(var, raising=False)
+    with pytest.raises(LLMConfigError):
+        make_planner("llm")
+    assert make_planner("llm", base_url=server.base_url, fallback="rules").fallback == "rules"
+    with pytest.raises(ValueError, match="unknown planner"):
+        make_planner("oracle")

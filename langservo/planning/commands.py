@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 from typing import Any
 
 from langservo.planning.evaluation import plan_eval
@@ -23,9 +24,11 @@ def _add_planner_options(parser: argparse.ArgumentParser) -> None:
     llm.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for an answer (default 60)")
     llm.add_argument("--max-retries", type=int, default=2, help="re-asks after an invalid answer (default 2)")
     llm.add_argument("--fallback", choices=("rules",), help="use the rule planner when the LLM fails")
+    llm.add_argument("--no-json-mode", action="store_true",
+                     help="do not send response_format=json_object (for servers that reject it)")
 
 
-def make_planner(args: argparse.Namespace) -> Any:
+def planner_from_args(args: argparse.Namespace) -> Any:
     """The planner the options ask for; LLMConfigError / ValueError on bad settings."""
     kinds = KindTable.from_file(args.kinds) if getattr(args, "kinds", None) else KindTable.default()
     rules = RulePlanner(kinds=kinds)
@@ -33,14 +36,16 @@ def make_planner(args: argparse.Namespace) -> Any:
         return rules
     planner = LLMPlanner.from_options(
         fallback=args.fallback, model=args.model, base_url=args.base_url, api_key=args.api_key,
-        timeout_s=args.timeout, max_retries=args.max_retries,
+        timeout_s=args.timeout, max_retries=args.max_retries, json_mode=not args.no_json_mode,
     )
     return LLMPlanner(planner.settings, fallback=planner.fallback, rules=rules)
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     try:
-        planner = make_planner(args)
+        if args.image and not Path(args.image).is_file():
+            raise FileNotFoundError(f"image file {args.image} does not exist")
+        planner = planner_from_args(args)
         plan = planner.plan(args.text, args.image)
     except (ValueError, KeyError, FileNotFoundError, LLMError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -53,7 +58,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 def _cmd_plan_eval(args: argparse.Namespace) -> int:
     try:
-        report = plan_eval(make_planner(args))
+        report = plan_eval(planner_from_args(args))
     except (ValueError, KeyError, FileNotFoundError, LLMError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
