@@ -285,3 +285,13 @@ def test_plot_history_writes_a_png(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="PNG"):
         plot_history(result.history, tmp_path / "h.jpg")
+
+
+def test_adaptive_gain_in_the_loop_converges_and_reports_every_step():
+    plant = _linear(seed=12)
+    seen = []
+    cfg = UIBVSConfig(adaptive_gain=AdaptiveGain(gain_zero=4.0, gain_inf=1.0, slope_zero=0.2))
+    result = UIBVS(cfg).run(plant, plant.measure, np.full(3, 0.5), on_step=seen.append)
+    assert result.converged, result.reason
+    assert seen == result.history and result.iterations == len(seen)
+    assert np.all(np.abs(plant.error()) <= 0.5)

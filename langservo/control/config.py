@@ -65,7 +65,7 @@ class UIBVSConfig:
     # Exploratory initial Jacobian: one move per DoF of this size, then back to the start pose.
     explore_step: FloatOrPerDof = 0.03     # rad or m (or rad for Cartesian rotations)
     explore_central: bool = True           # central differences (+h, -h): independent noise per column
-    explore_samples: int = 1               # frames averaged at each exploration pose (noise)
+    explore_samples: int = 2               # frames averaged per exploration pose: J quality under noise
     # Broyden rank-1 update J <- J + alpha (de - J dq) dq^T / (dq^T dq).
     broyden_alpha: float = 0.5
     broyden_min_step: float = 0.004        # skip the update when |dq| is below this (noise dominates)
