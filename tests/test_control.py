@@ -295,3 +295,21 @@ def test_adaptive_gain_in_the_loop_converges_and_reports_every_step():
     assert result.converged, result.reason
     assert seen == result.history and result.iterations == len(seen)
     assert np.all(np.abs(plant.error()) <= 0.5)
+
+
+def test_condition_guard_reverts_updates_and_asks_for_reestimation():
+    from langservo.control.uibvs import _Run
+
+    plant = LinearPlant(np.eye(2) * 100.0, np.array([10.0, 10.0]))
+    cfg = UIBVSConfig(max_condition=100.0, max_rejected_updates=2, broyden_alpha=1.0)
+    run = _Run(cfg, plant, plant.measure, np.ones(2), None)
+    run.jacobian = np.eye(2) * 100.0
+    good = run.jacobian.copy()
+    # An observed change that says both errors move identically: the update would make J near-singular.
+    dq, de = np.array([0.0, 0.1]), np.array([0.0, 0.0])
+    assert run.update(dq, de) is True        # first rejection: keep going with the last good J
+    np.testing.assert_array_equal(run.jacobian, good)
+    assert run.update(dq, de) is False       # persistent: time to re-estimate
+    np.testing.assert_array_equal(run.jacobian, good)
+    assert run.update(np.array([0.1, 0.0]), np.array([11.0, 0.0])) is True  # a sane update is applied
+    assert run.jacobian[0, 0] != good[0, 0]

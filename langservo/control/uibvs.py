@@ -54,106 +54,131 @@ class UIBVS:
             measure: grabs a fresh frame and returns the stacked error (M,) or None when lost.
             tolerance: (M,) per-component thresholds (px for point/line errors, sine for par).
             on_step: called with every `StepRecord` (progress bars, videos).
+        Returns:
+            ServoResult; `reason` is a `ServoStatus` ("converged", "max_iterations", "diverged",
+            "target_lost", "singular_jacobian"). The robot is stopped on return.
         """
-        cfg = self.config
-        tol = check_tolerance(tolerance)
-        dof = robot.dof
-        vmax = effective_velocity_limits(robot.velocity_limits(), per_dof(cfg.max_velocity, dof, "max_velocity"))
-        smax = per_dof(cfg.max_step, dof, "max_step")
-        step = per_dof(cfg.explore_step, dof, "explore_step")
-        limits = ExploreLimits(vmax, smax, cfg.dt)
-        monitor = ServoMonitor(tol, cfg.settle_steps, cfg.divergence_steps, cfg.divergence_margin,
-                               cfg.max_lost_frames)
-        result = ServoResult(converged=False, reason=ServoStatus.MAX_ITERATIONS, iterations=0)
-
-        def finish(status: ServoStatus) -> ServoResult:
-            robot.stop()
-            result.converged = status == ServoStatus.CONVERGED
-            result.reason = status
-            result.iterations = len(result.history)
-            return result
-
-        def estimate() -> tuple[np.ndarray | None, ServoStatus | None]:
-            """Explore (re-estimating while ill-conditioned and allowed); J or a failure status."""
-            while True:
-                base = measure_holding(robot, measure, cfg.dt, cfg.max_lost_frames, cfg.explore_samples)
-                if base is None:
-                    return None, ServoStatus.TARGET_LOST
-                base = check_error(base, tol.size)
-                found = explore_jacobian(robot, measure, base, step, limits, cfg.explore_central,
-                                         cfg.explore_samples, cfg.max_lost_frames)
-                result.exploration_moves += found.moves
-                if found.jacobian is None:
-                    return None, ServoStatus.TARGET_LOST
-                if condition_number(found.jacobian / tol[:, None]) <= cfg.max_condition:
-                    return found.jacobian, None
-                if result.reestimations >= cfg.max_reestimations:
-                    return None, ServoStatus.SINGULAR_JACOBIAN
-                result.reestimations += 1
-
-        jacobian, failure = estimate()
+        run = _Run(self.config, robot, measure, check_tolerance(tolerance), on_step)
+        failure = run.estimate()
         if failure is not None:
-            return finish(failure)
-        result.jacobian = jacobian
+            return run.finish(failure)
+        cfg = self.config
         q_last: np.ndarray | None = None
         e_last: np.ndarray | None = None
-        rejected = 0
-        for iteration in range(cfg.max_iterations):
+        for _ in range(cfg.max_iterations):
             q = robot.positions().astype(float)
             raw = measure()
             if raw is None:
-                command = hold_still(robot, cfg.dt)
-                self._record(result, on_step, StepRecord(
-                    iteration, None, float("nan"), condition_number(jacobian / tol[:, None]), q,
-                    np.zeros(dof), command, True))
-                status = monitor.on_lost()
+                run.record(None, q, np.zeros(robot.dof), hold_still(robot, cfg.dt))
+                status = run.monitor.on_lost()
                 if status is not None:
-                    return finish(status)
+                    return run.finish(status)
                 continue
-            e = check_error(raw, tol.size)
-            result.final_error = e
-            dq = q - q_last if q_last is not None else np.zeros(dof)
-            if (q_last is not None and cfg.broyden_alpha > 0.0
-                    and float(np.linalg.norm(dq)) >= max(cfg.broyden_min_step, 1e-12)):
-                candidate, _ = gated_broyden_update(jacobian, dq, e - e_last, cfg.broyden_alpha,
-                                                    cfg.broyden_min_change * tol)
-                if condition_number(candidate / tol[:, None]) <= cfg.max_condition:
-                    jacobian, rejected = candidate, 0
-                else:
-                    # Keep the last good estimate; persistent rejection means J really changed.
-                    rejected += 1
-                    if rejected >= cfg.max_rejected_updates:
-                        if result.reestimations >= cfg.max_reestimations:
-                            return finish(ServoStatus.SINGULAR_JACOBIAN)
-                        result.reestimations += 1
-                        jacobian, failure = estimate()
-                        if failure is not None:
-                            return finish(failure)
-                        rejected = 0
-                        monitor.reset_motion()
-                        q_last = e_last = None
-                        continue
-            result.jacobian = jacobian
+            e = check_error(raw, run.tol.size)
+            run.result.final_error = e
+            dq = q - q_last if q_last is not None else np.zeros(robot.dof)
+            if q_last is not None and not run.update(dq, e - e_last):
+                # Updates kept making J ill-conditioned: the true J changed; explore afresh.
+                failure = run.reestimate()
+                if failure is not None:
+                    return run.finish(failure)
+                q_last = e_last = None
+                continue
             q_last, e_last = q, e
-            scaled_j = jacobian / tol[:, None]
-            cond = condition_number(scaled_j)
-            status = monitor.on_error(e)
+            status = run.monitor.on_error(e)
             if status is not None:
-                self._record(result, on_step, StepRecord(
-                    iteration, e, float(np.linalg.norm(e)), cond, q, dq, np.zeros(dof), False))
-                return finish(status)
-            scaled_e = e / tol
-            direction = -damped_pinv(scaled_j, cfg.damping) @ scaled_e
-            command = self._apply(robot, direction, float(np.max(np.abs(scaled_e))), vmax, smax)
-            self._record(result, on_step, StepRecord(
-                iteration, e, float(np.linalg.norm(e)), cond, q, dq, command, False))
-        return finish(ServoStatus.MAX_ITERATIONS)
+                run.record(e, q, dq, np.zeros(robot.dof))
+                return run.finish(status)
+            scaled_e = e / run.tol
+            direction = -damped_pinv(run.scaled_jacobian(), cfg.damping) @ scaled_e
+            command = self._apply(robot, direction, float(np.max(np.abs(scaled_e))), run.max_velocity,
+                                  run.max_step)
+            run.record(e, q, dq, command)
+        return run.finish(ServoStatus.MAX_ITERATIONS)
 
-    @staticmethod
-    def _record(result: ServoResult, on_step: OnStep | None, record: StepRecord) -> None:
-        result.history.append(record)
-        if on_step is not None:
-            on_step(record)
+
+class _Run:
+    """State of one UIBVS run: limits, the Jacobian estimate with its guard, monitor and result."""
+
+    def __init__(self, cfg: UIBVSConfig, robot: Robot, measure: Measure, tol: np.ndarray,
+                 on_step: OnStep | None) -> None:
+        dof = robot.dof
+        self.cfg, self.robot, self.measure, self.tol, self.on_step = cfg, robot, measure, tol, on_step
+        self.max_velocity = effective_velocity_limits(robot.velocity_limits(),
+                                                      per_dof(cfg.max_velocity, dof, "max_velocity"))
+        self.max_step = per_dof(cfg.max_step, dof, "max_step")
+        self.explore_step = per_dof(cfg.explore_step, dof, "explore_step")
+        self.monitor = ServoMonitor(tol, cfg.settle_steps, cfg.divergence_steps, cfg.divergence_margin,
+                                    cfg.max_lost_frames)
+        self.result = ServoResult(converged=False, reason=ServoStatus.MAX_ITERATIONS, iterations=0)
+        self.jacobian = np.zeros((tol.size, dof))
+        self.rejected = 0
+
+    def scaled_jacobian(self) -> np.ndarray:
+        """J with each row divided by its tolerance: the system the guard and the control law use."""
+        return self.jacobian / self.tol[:, None]
+
+    def estimate(self) -> ServoStatus | None:
+        """Exploratory J, re-explored while ill-conditioned and allowed; a failure status or None."""
+        cfg = self.cfg
+        limits = ExploreLimits(self.max_velocity, self.max_step, cfg.dt)
+        while True:
+            base = measure_holding(self.robot, self.measure, cfg.dt, cfg.max_lost_frames, cfg.explore_samples)
+            if base is None:
+                return ServoStatus.TARGET_LOST
+            found = explore_jacobian(self.robot, self.measure, check_error(base, self.tol.size), self.explore_step,
+                                     limits, cfg.explore_central, cfg.explore_samples, cfg.max_lost_frames)
+            self.result.exploration_moves += found.moves
+            if found.jacobian is None:
+                return ServoStatus.TARGET_LOST
+            if condition_number(found.jacobian / self.tol[:, None]) <= cfg.max_condition:
+                self.jacobian = self.result.jacobian = found.jacobian
+                self.rejected = 0
+                self.monitor.reset_motion()
+                return None
+            if self.result.reestimations >= cfg.max_reestimations:
+                return ServoStatus.SINGULAR_JACOBIAN
+            self.result.reestimations += 1
+
+    def reestimate(self) -> ServoStatus | None:
+        """One more exploration if the budget allows, else SINGULAR_JACOBIAN."""
+        if self.result.reestimations >= self.cfg.max_reestimations:
+            return ServoStatus.SINGULAR_JACOBIAN
+        self.result.reestimations += 1
+        return self.estimate()
+
+    def update(self, dq: np.ndarray, de: np.ndarray) -> bool:
+        """Guarded Broyden update; False once `max_rejected_updates` in a row were rejected.
+
+        An update that would push cond(J) over `max_condition` is dropped (J reverts to the last
+        good estimate). Motions below `broyden_min_step` are skipped: their error change is noise.
+        """
+        cfg = self.cfg
+        if cfg.broyden_alpha <= 0.0 or float(np.linalg.norm(dq)) < max(cfg.broyden_min_step, 1e-12):
+            return True
+        candidate, _ = gated_broyden_update(self.jacobian, dq, de, cfg.broyden_alpha,
+                                            cfg.broyden_min_change * self.tol)
+        if condition_number(candidate / self.tol[:, None]) <= cfg.max_condition:
+            self.jacobian = self.result.jacobian = candidate
+            self.rejected = 0
+            return True
+        self.rejected += 1
+        return self.rejected < cfg.max_rejected_updates
+
+    def record(self, error: np.ndarray | None, q: np.ndarray, dq: np.ndarray, command: np.ndarray) -> None:
+        norm = float(np.linalg.norm(error)) if error is not None else float("nan")
+        step = StepRecord(len(self.result.history), error, norm, condition_number(self.scaled_jacobian()), q, dq,
+                          command, error is None)
+        self.result.history.append(step)
+        if self.on_step is not None:
+            self.on_step(step)
+
+    def finish(self, status: ServoStatus) -> ServoResult:
+        self.robot.stop()
+        self.result.converged = status == ServoStatus.CONVERGED
+        self.result.reason = status
+        self.result.iterations = len(self.result.history)
+        return self.result
 
 
 class WaypointServo(UIBVS):
