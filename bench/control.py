@@ -3,7 +3,8 @@
 Task: p2p + par on a random 3-D segment (midpoint to the image centre within 1 px, direction parallel
 to the image vertical within sine 0.01). Random starts: target in view, up to 40 degrees in-image
 rotation, up to 30% of the image off centre (see langservo.control.scenarios). The same starts are run
-with UIBVS (clean, and with 1 px noise + 10% dropped frames), waypoint mode, and calibrated IBVS.
+with UIBVS (clean, and with 1 px noise + 10% dropped frames), waypoint mode, and calibrated IBVS;
+UIBVS also runs in joint space on a 3R planar arm with a downward camera (arm_* keys).
 
     python bench/control.py [--starts 200] [--seed 0] [--json]
 """
@@ -22,7 +23,7 @@ import numpy as np
 from langservo.control import CalibratedIBVS, ServoResult, UIBVS, UIBVSConfig, WaypointServo
 from langservo.control.config import IBVSConfig, WaypointConfig
 from langservo.control.plant import FreeFlyingCameraPlant, segment_ibvs_measure, segment_measure
-from langservo.control.scenarios import SegmentStartConfig, random_segment_plant
+from langservo.control.scenarios import SegmentStartConfig, random_arm_plant, random_segment_plant
 
 TOLERANCE = np.array([1.0, 1.0, 0.01])  # px, px, sine
 
@@ -57,6 +58,22 @@ def run_starts(starts: int, seed: int, make: Callable[[FreeFlyingCameraPlant, Se
     }
 
 
+def run_arm_starts(starts: int, seed: int) -> dict:
+    """UIBVS in joint space on the 3R planar arm (nonlinear J(q)), noise-free."""
+    scenario = SegmentStartConfig()
+    results = []
+    for i in range(starts):
+        plant = random_arm_plant(np.random.default_rng(seed + i), scenario)
+        results.append(UIBVS(UIBVSConfig()).run(plant, segment_measure(plant, scenario.goal_point(plant.intrinsics)),
+                                                TOLERANCE))
+    converged = [r for r in results if r.converged]
+    return {
+        "rate": len(converged) / starts,
+        "median_iterations": float(np.median([r.iterations for r in converged])) if converged else float("nan"),
+        "failures": dict(Counter(str(r.reason) for r in results if not r.converged)),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--starts", type=int, default=200, help="number of random starts (default 200)")
@@ -82,6 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     noisy = run_starts(args.starts, args.seed, uibvs, noise_px=1.0, drop_rate=0.1)
     way = run_starts(args.starts, args.seed, waypoint)
     base = run_starts(args.starts, args.seed, ibvs)
+    arm = run_arm_starts(args.starts, args.seed)
     out = {
         "starts": args.starts,
         "convergence_rate": clean["rate"],
@@ -92,10 +110,12 @@ def main(argv: list[str] | None = None) -> int:
         "waypoint_median_iterations": way["median_iterations"],
         "ibvs_convergence_rate": base["rate"],
         "ibvs_median_iterations": base["median_iterations"],
+        "arm_convergence_rate": arm["rate"],
+        "arm_median_iterations": arm["median_iterations"],
         "uibvs_over_ibvs_iterations": clean["median_iterations"] / base["median_iterations"],
         "median_exploration_moves": clean["median_exploration_moves"],
         "failures": {"clean": clean["failures"], "noisy": noisy["failures"], "waypoint": way["failures"],
-                     "ibvs": base["failures"]},
+                     "ibvs": base["failures"], "arm": arm["failures"]},
         "limit_violations": clean["limit_violations"] + noisy["limit_violations"] + way["limit_violations"]
         + base["limit_violations"],
         "tolerance": {"p2p_px": 1.0, "par_sine": 0.01},
@@ -113,6 +133,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{out['waypoint_median_iterations']:.0f} waypoints")
         print(f"calibrated IBVS: {out['ibvs_convergence_rate']:.1%} converged, median "
               f"{out['ibvs_median_iterations']:.0f} iterations (UIBVS/IBVS = {out['uibvs_over_ibvs_iterations']:.2f})")
+        print(f"planar arm    : {out['arm_convergence_rate']:.1%} converged (joint space), median "
+              f"{out['arm_median_iterations']:.0f} iterations")
         print(f"failures: {out['failures']}")
         print(f"limit violations: {out['limit_violations']}   ({out['seconds']} s)")
     return 0

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from langservo.control.camera import CameraIntrinsics, rotation_from_rotvec
-from langservo.control.plant import FreeFlyingCameraPlant, default_goal
+from langservo.control.plant import FreeFlyingCameraPlant, PlanarArmPlant, default_goal
 
 
 @dataclass(frozen=True)
@@ -65,3 +65,28 @@ def random_segment_plant(rng: np.random.Generator, cfg: SegmentStartConfig = Seg
     intrinsics = CameraIntrinsics.from_fov(cfg.image_size, cfg.image_size, cfg.fov_deg)
     points = random_segment_points(rng, intrinsics, cfg)
     return FreeFlyingCameraPlant(intrinsics, points, noise_px=noise_px, drop_rate=drop_rate, rng=noise_rng)
+
+
+def random_arm_plant(rng: np.random.Generator, cfg: SegmentStartConfig = SegmentStartConfig(),
+                     length_range: tuple[float, float] = (0.10, 0.16)) -> "PlanarArmPlant":
+    """A `PlanarArmPlant` (joint space) at a random bent pose over a random segment on the table.
+
+    The segment lies in the table plane under the camera, its midpoint up to `cfg.max_offset` of the
+    image off centre and rotated by up to `cfg.max_rotation_deg` in the image.
+    """
+    intrinsics = CameraIntrinsics.from_fov(cfg.image_size, cfg.image_size, cfg.fov_deg)
+    q0 = np.array([0.0, 1.6, -1.0]) + rng.uniform(-0.3, 0.3, size=3)
+    plant = PlanarArmPlant(intrinsics, np.zeros((2, 3)), q0=q0)
+    rot, t = plant.camera_pose()
+    for _ in range(1000):
+        offset = rng.uniform(-cfg.max_offset, cfg.max_offset, size=2) * np.array([intrinsics.width, intrinsics.height])
+        mid_px = np.array([intrinsics.cx, intrinsics.cy]) + offset
+        mid = t + rot @ intrinsics.back_project(mid_px[None], np.array([plant.height]))[0]
+        psi = math.radians(rng.uniform(-cfg.max_rotation_deg, cfg.max_rotation_deg))
+        direction = rot @ np.array([-math.sin(psi), math.cos(psi), 0.0])
+        half = 0.5 * rng.uniform(*length_range) * direction
+        plant.points_world = np.stack([mid - half, mid + half])
+        px = plant.true_projections()
+        if px is not None and bool(np.all(intrinsics.in_view(px, cfg.margin_px))):
+            return plant
+    raise RuntimeError("could not sample an arm start with the segment in view")
