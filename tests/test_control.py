@@ -313,3 +313,10 @@ def test_condition_guard_reverts_updates_and_asks_for_reestimation():
     np.testing.assert_array_equal(run.jacobian, good)
     assert run.update(np.array([0.1, 0.0]), np.array([11.0, 0.0])) is True  # a sane update is applied
     assert run.jacobian[0, 0] != good[0, 0]
+
+
+def test_waypoint_servo_accepts_a_plain_uibvs_config():
+    servo = WaypointServo(UIBVSConfig(max_step=0.02))
+    assert isinstance(servo.config, WaypointConfig) and servo.config.max_step == 0.02
+    plant = _linear(seed=13)
+    assert servo.run(plant, plant.measure, np.full(3, 0.5)).converged

@@ -110,6 +110,7 @@ class WaypointConfig(UIBVSConfig):
 
     The increment dq = -step_fraction J^+ e (limited by `max_step`) is executed as a move at up to the
     velocity limits, followed by `settle_time` s of standing still before the next frame.
+    `gain` and `adaptive_gain` (velocity-mode settings) are not used here.
     """
 
     step_fraction: float = 0.5

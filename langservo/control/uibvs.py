@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import fields
 
 import numpy as np
 
@@ -188,8 +189,13 @@ class WaypointServo(UIBVS):
     velocity limits, then stands still for `settle_time` before the next frame ("move, wait, measure").
     """
 
-    def __init__(self, config: WaypointConfig | None = None) -> None:
-        super().__init__(config or WaypointConfig())
+    def __init__(self, config: WaypointConfig | UIBVSConfig | None = None) -> None:
+        if config is None:
+            config = WaypointConfig()
+        elif not isinstance(config, WaypointConfig):
+            # A plain UIBVSConfig: keep its settings, add the waypoint defaults.
+            config = WaypointConfig(**{f.name: getattr(config, f.name) for f in fields(UIBVSConfig)})
+        super().__init__(config)
 
     def _apply(self, robot: Robot, direction: np.ndarray, scaled_error_inf: float,
                max_velocity: np.ndarray, max_step: np.ndarray) -> np.ndarray:
