@@ -1,0 +1,130 @@
+"""SegmentationPredictor: images + prompts -> saliency maps, owning all pre/post-processing."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Union
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .model import CLIPU2Net
+
+ImageInput = Union[str, os.PathLike, "PIL.Image.Image", np.ndarray]  # noqa: F821
+
+
+def load_rgb(image: ImageInput) -> np.ndarray:
+    """A path, PIL image or uint8 array (H,W), (H,W,1|3|4) -> (H, W, 3) uint8 RGB.
+
+    Greyscale is replicated to three channels; alpha is dropped. Raises ValueError for an unreadable
+    file, a zero-sized image, or an unsupported array, FileNotFoundError for a missing path.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    if isinstance(image, (str, os.PathLike)):
+        path = Path(image)
+        if not path.is_file():
+            raise FileNotFoundError(f"image file {str(path)!r} does not exist")
+        try:
+            with Image.open(path) as im:
+                im.load()
+                image = im.convert("RGB")
+        except (UnidentifiedImageError, OSError) as exc:
+            raise ValueError(f"cannot read image {str(path)!r}: {exc}. Use a PNG/JPEG file.") from exc
+    if isinstance(image, Image.Image):
+        if image.width == 0 or image.height == 0:
+            raise ValueError(f"image has zero size ({image.width}x{image.height})")
+        return np.array(image.convert("RGB"), dtype=np.uint8)
+    if not isinstance(image, np.ndarray):
+        raise TypeError(f"image must be a path, PIL image or numpy array, not {type(image).__name__}")
+    arr = image
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[:, :, 0]
+    if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[2] not in (3, 4)):
+        raise ValueError(f"image array must be (H, W), (H, W, 1), (H, W, 3) or (H, W, 4), got shape {arr.shape}")
+    if arr.shape[0] == 0 or arr.shape[1] == 0:
+        raise ValueError(f"image has zero size (shape {arr.shape})")
+    if arr.dtype != np.uint8:
+        raise ValueError(f"image array must be uint8 (0..255), got {arr.dtype}; convert with (x * 255).astype(np.uint8)")
+    if arr.ndim == 2:
+        arr = np.repeat(arr[:, :, None], 3, axis=2)
+    return np.ascontiguousarray(arr[:, :, :3])
+
+
+def check_prompts(prompts: str | Sequence[str]) -> list[str]:
+    """Validate prompts (a single string counts as one) -> list of stripped prompts."""
+    if isinstance(prompts, str):
+        prompts = [prompts]
+    prompts = list(prompts)
+    if not prompts:
+        raise ValueError("no prompts given: pass at least one referring expression, e.g. ['the lemon']")
+    out = []
+    for i, p in enumerate(prompts):
+        if not isinstance(p, str):
+            raise TypeError(f"prompt {i} is {type(p).__name__}, not a string")
+        if not p.strip():
+            raise ValueError(f"prompt {i} is empty or whitespace: give a referring expression such as 'the lemon'")
+        out.append(p.strip())
+    return out
+
+
+class SegmentationPredictor:
+    """Run a CLIPU2Net on images of any size.
+
+    dtype: torch.bfloat16 runs under autocast (fast on CPUs with AMX / on GPUs), None runs fp32.
+    The image is encoded once for all K prompts; text embeddings are cached per prompt string.
+    """
+
+    def __init__(self, model: CLIPU2Net, device: str | torch.device = "cpu", dtype: torch.dtype | None = None) -> None:
+        if dtype not in (None, torch.float32, torch.bfloat16, torch.float16):
+            raise ValueError(f"dtype must be None, torch.float32, torch.bfloat16 or torch.float16, not {dtype}")
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+        self.dtype = None if dtype == torch.float32 else dtype
+        self._text_cache: dict[str, torch.Tensor] = {}
+        cfg = model.config
+        self._mean = torch.tensor(cfg.image_mean, device=self.device).view(1, 3, 1, 1)
+        self._std = torch.tensor(cfg.image_std, device=self.device).view(1, 3, 1, 1)
+
+    def _autocast(self) -> contextlib.AbstractContextManager:
+        if self.dtype is None:
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=self.dtype)
+
+    def clear_cache(self) -> None:
+        """Forget cached text embeddings (call after changing the model's weights)."""
+        self._text_cache.clear()
+
+    def preprocess(self, rgb: np.ndarray) -> torch.Tensor:
+        """(H, W, 3) uint8 -> (1, 3, S, S) CLIP-normalised float32 (bilinear resize, aspect not kept)."""
+        s = self.model.config.image_size
+        x = torch.from_numpy(rgb).to(self.device).permute(2, 0, 1)[None].float().div_(255.0)
+        x = F.interpolate(x, size=(s, s), mode="bilinear", align_corners=False, antialias=True)
+        return (x - self._mean) / self._std
+
+    @torch.inference_mode()
+    def text_embeddings(self, prompts: Sequence[str]) -> torch.Tensor:
+        """(K, text_dim) float32 embeddings, computing only prompts not yet cached."""
+        missing = [p for p in dict.fromkeys(prompts) if p not in self._text_cache]
+        if missing:
+            with self._autocast():
+                emb = self.model.encode_text(**self.model.tokenize(missing)).float()
+            self._text_cache.update(zip(missing, emb))
+        return torch.stack([self._text_cache[p] for p in prompts])
+
+    @torch.inference_mode()
+    def predict(self, image: ImageInput, prompts: str | Sequence[str]) -> np.ndarray:
+        """Saliency maps S_fuse for each prompt: float32 (K, H, W) in [0, 1] at the input image size."""
+        prompts = check_prompts(prompts)
+        rgb = load_rgb(image)
+        h, w = rgb.shape[:2]
+        text = self.text_embeddings(prompts)
+        with self._autocast():
+            visual = self.model.encode_image(self.preprocess(rgb))
+            logits = self.model.decode(visual, text).fuse  # (K, S, S)
+        logits = F.interpolate(logits.float()[:, None], size=(h, w), mode="bilinear", align_corners=False)[:, 0]
+        return torch.sigmoid(logits).clamp_(0.0, 1.0).cpu().numpy().astype(np.float32, copy=False)
