@@ -26,7 +26,7 @@ class SimRobotConfig:
     max_linear: float = 0.1  # m/s
     max_angular: float = 0.6  # rad/s
     max_joint: float = 0.8  # rad/s
-    ik_substep: float = 1 / 30  # s of motion per inverse-kinematics update inside command_velocity
+    ik_substep: float = 1 / 20  # s of motion per inverse-kinematics update inside command_velocity
     gripper_force: float = 40.0  # N per finger
     hold_with_constraint: bool = True  # see SimRobot.close_gripper
 
@@ -52,6 +52,7 @@ class SimConfig:
     time_step: float = 1 / 240  # s per physics step
     render_arm: bool = False  # arm links 0..7 are behind the eye-in-hand camera; skip their meshes
     shadows: bool = False
+    analytic_table: bool = True  # draw the table top by ray casting instead of TinyRenderer (2x faster)
     cache_dir: str | None = None  # generated URDFs; default: $LANGSERVO_SIM_CACHE or a temp folder
     table_rgba: tuple[float, float, float, float] = (0.72, 0.6, 0.48, 1.0)
     settle_steps: int = 60  # physics steps after placing objects

@@ -34,6 +34,7 @@ class PartSpec:
     name: str
     phrases: tuple[str, ...]
     joint_range: tuple[float, float] | None = None  # for the opening joint of a door/drawer (rad or m)
+    front_roll: float = 0.0  # camera roll for frontal start poses (a horizontal bar is grasped rolled 90 deg)
 
 
 @dataclass(frozen=True)
@@ -295,24 +296,27 @@ CLOSET_W, CLOSET_D, CLOSET_H = 0.44, 0.24, 0.5
 DRAWER_H = 0.14
 DOOR_RANGE = (0.0, HALF_PI)
 DRAWER_RANGE = (0.0, 0.18)
+CLOSET_LEGS = 0.1  # the closet stands on legs so the drawer handle is within easy reach
 
 
 def _closet() -> ObjectSpec:
     w, d, h, t = CLOSET_W, CLOSET_D, CLOSET_H, 0.012
+    leg = CLOSET_LEGS
     wood = _rgb(0.62, 0.45, 0.3)
     door = _rgb(0.78, 0.62, 0.42)
     metal = _rgb(0.2, 0.2, 0.22)
     carcass = (
-        Shape("box", (d, w, t), (0, 0, t / 2)),  # bottom
-        Shape("box", (d, w, t), (0, 0, h - t / 2)),  # top
-        Shape("box", (d, t, h), (0, w / 2 - t / 2, h / 2)),
-        Shape("box", (d, t, h), (0, -w / 2 + t / 2, h / 2)),
-        Shape("box", (t, w, h), (d / 2 - t / 2, 0, h / 2)),  # back
-        Shape("box", (d, w, t), (0, 0, DRAWER_H + t / 2)),  # shelf above the drawer
-    )
+        Shape("box", (d, w, t), (0, 0, leg + t / 2)),  # bottom
+        Shape("box", (d, w, t), (0, 0, leg + h - t / 2)),  # top
+        Shape("box", (d, t, h), (0, w / 2 - t / 2, leg + h / 2)),
+        Shape("box", (d, t, h), (0, -w / 2 + t / 2, leg + h / 2)),
+        Shape("box", (t, w, h), (d / 2 - t / 2, 0, leg + h / 2)),  # back
+        Shape("box", (d, w, t), (0, 0, leg + DRAWER_H + t / 2)),  # shelf above the drawer
+    ) + tuple(Shape("box", (0.03, 0.03, leg), (sx * (d / 2 - 0.015), sy * (w / 2 - 0.015), leg / 2))
+              for sx in (-1, 1) for sy in (-1, 1))
     door_h = h - DRAWER_H - 2 * t
     door_w = w / 2 - 0.004
-    zc = DRAWER_H + t + door_h / 2
+    zc = leg + DRAWER_H + t + door_h / 2
     front_x = -d / 2 - 0.006
     # Doors: link frame on the hinge (outer vertical edge); the panel extends towards the middle.
     # The left door opens with a negative angle about +z, the right door with a positive one,
@@ -343,7 +347,7 @@ def _closet() -> ObjectSpec:
         Shape("box", (0.008, dw, dh), (dd / 2 - 0.004, 0, 0)),
         Shape("box", (dd, 0.008, dh), (0, dw / 2 - 0.004, 0)),
         Shape("box", (dd, 0.008, dh), (0, -dw / 2 + 0.004, 0)),
-    ), wood, 0.4, parent="closet", joint="prismatic", joint_xyz=(-d / 2 + dd / 2, 0, t + DRAWER_H / 2),
+    ), wood, 0.4, parent="closet", joint="prismatic", joint_xyz=(-d / 2 + dd / 2, 0, leg + t + DRAWER_H / 2),
         joint_axis=(-1, 0, 0), limits=DRAWER_RANGE, damping=1.0, friction=0.05)
     drawer_handle = Link("drawer_handle", bar(0.14, False), metal, 0.05, parent="drawer",
                          joint_xyz=(-dd / 2 - 0.014, 0, 0))
@@ -359,7 +363,8 @@ def _closet() -> ObjectSpec:
         PartSpec("right_closet_handle", "right closet handle",
                  _ph("right closet handle", "handle of the right closet door", "right door handle")),
         PartSpec("drawer", "drawer", _ph("drawer"), DRAWER_RANGE),
-        PartSpec("drawer_handle", "drawer handle", _ph("drawer handle", "handle of the drawer")),
+        PartSpec("drawer_handle", "drawer handle", _ph("drawer handle", "handle of the drawer"),
+                 front_roll=HALF_PI),
     )
     return ObjectSpec("closet", "brown", _ph("closet", "cabinet", "wooden closet"), "articulated", "fixture", links,
                       views=("front",), parts=parts, radius=0.3, fixed_base=True, distractor_ok=False)

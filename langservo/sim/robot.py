@@ -35,6 +35,28 @@ AXES = ("vx", "vy", "vz", "wx", "wy", "wz")
 R_HAND_TOOL = np.column_stack([[0, 1, 0], [-1, 0, 0], [0, 0, 1]]).astype(float)
 
 
+def rotvec(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) of a rotation matrix (log map); fast path for the control loop."""
+    c = (np.trace(R) - 1.0) / 2.0
+    angle = math.acos(max(-1.0, min(1.0, c)))
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if angle < 1e-6:
+        return w / 2.0
+    if angle > math.pi - 1e-3:  # near pi the antisymmetric part vanishes: use the robust path
+        return Rotation.from_matrix(R).as_rotvec()
+    return w * (angle / (2.0 * math.sin(angle)))
+
+
+def expmap(w: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a rotation vector (Rodrigues)."""
+    angle = float(np.linalg.norm(w))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = w / angle
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * (K @ K)
+
+
 @dataclass
 class Pose:
     """Rigid pose: R (3,3) rotation frame->world, t (3,) m."""
@@ -193,13 +215,29 @@ class SimRobot:
             pb.resetJointState(self.body, j, self._finger_target, physicsClientId=self._cid)
         self._hold_fingers()
 
-    def solve_ik(self, hand: Pose, iterations: int = 4) -> tuple[np.ndarray, float, float]:
-        """Arm joints reaching `hand` (starting from the current joints; the arm is left there).
+    def solve_ik(self, hand: Pose, iterations: int = 4, restarts: int = 3) -> tuple[np.ndarray, float, float]:
+        """Arm joints reaching `hand`, the arm is left there. Returns (q (7,), error m, error rad).
 
-        Returns (q (7,), position error m, rotation error rad).
+        Starts from the current joints (continuity); if that stalls (error > 2 mm / 0.02 rad), it
+        restarts from the home pose and from random joint seeds and keeps the best solution.
         """
-        q = self.joint_positions()
+        start = self.joint_positions()
+        best = self._ik_from(start, hand, iterations)
+        rng = np.random.default_rng(0)  # fixed seeds: the same request gives the same arm pose
+        seeds = [np.array(panda.HOME_Q)] + [rng.uniform(panda.Q_LOWER, panda.Q_UPPER) for _ in range(restarts - 1)]
+        for seed in seeds[:restarts]:
+            if best[1] < 2e-3 and best[2] < 2e-2:
+                break
+            self._set_arm(seed)
+            cand = self._ik_from(self.joint_positions(), hand, iterations + 4)
+            if cand[1] + 0.1 * cand[2] < best[1] + 0.1 * best[2]:
+                best = cand
+        self._set_arm(best[0])
+        return best
+
+    def _ik_from(self, q: np.ndarray, hand: Pose, iterations: int) -> tuple[np.ndarray, float, float]:
         quat = hand.quat
+        dp = dr = float("inf")
         for _ in range(iterations):
             sol = pb.calculateInverseKinematics(
                 self.body, panda.HAND_LINK, hand.t.tolist(), quat,
@@ -211,7 +249,7 @@ class SimRobot:
             self._set_arm(q)
             now = self.hand_pose()
             dp = float(np.linalg.norm(now.t - hand.t))
-            dr = float(np.linalg.norm(Rotation.from_matrix(now.R.T @ hand.R).as_rotvec()))
+            dr = float(np.linalg.norm(rotvec(now.R.T @ hand.R)))
             if dp < 5e-4 and dr < 5e-3:
                 break
         return q, dp, dr
@@ -231,7 +269,7 @@ class SimRobot:
         for k in range(1, n + 1):
             a = k / n
             R = start.R @ Rotation.from_rotvec(rot.as_rotvec() * a).as_matrix()
-            _, dp, dr = self.solve_ik(Pose(R, start.t + a * (hand.t - start.t)))
+            _, dp, dr = self.solve_ik(Pose(R, start.t + a * (hand.t - start.t)), restarts=8)
             err = (dp, dr)
             self._world.step_time(max(duration / n, self._world.config.time_step))
         return err
@@ -245,12 +283,12 @@ class SimRobot:
         twist = np.zeros(6)
         twist[self._axis_idx] = v
         before = self._frame_pose()
-        target = Pose(before.R @ Rotation.from_rotvec(twist[3:] * dt).as_matrix(), before.t + before.R @ twist[:3] * dt)
+        target = Pose(before.R @ expmap(twist[3:] * dt), before.t + before.R @ twist[:3] * dt)
         hand = target.compose((self._hand_cam if self.config.frame == "camera" else self._hand_tool).inverse())
-        self.solve_ik(hand, iterations=3)
+        self.solve_ik(hand, iterations=3, restarts=1)
         after = self._frame_pose()
         executed = np.concatenate([before.R.T @ (after.t - before.t),
-                                   Rotation.from_matrix(before.R.T @ after.R).as_rotvec()])
+                                   rotvec(before.R.T @ after.R)])
         assert self._integrated is not None
         self._integrated += executed[self._axis_idx]
 
@@ -298,12 +336,13 @@ class SimRobot:
             body, link = next(iter(touch))
         else:
             return
-        hand = self.hand_pose()
+        # Constraint frames are relative to the links' centre-of-mass (inertial) frames.
+        st = pb.getLinkState(self.body, panda.HAND_LINK, computeForwardKinematics=True, physicsClientId=self._cid)
+        hand = Pose.from_pb(st[0], st[1])
         if link == -1:
             pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=self._cid)
         else:
-            st = pb.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=self._cid)
-            pos, orn = st[4], st[5]
+            pos, orn = pb.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=self._cid)[:2]
         obj = Pose.from_pb(pos, orn)
         rel = hand.inverse().compose(obj)  # object frame in the hand frame
         cid = pb.createConstraint(self.body, panda.HAND_LINK, body, link, pb.JOINT_FIXED, [0, 0, 0],

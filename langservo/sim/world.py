@@ -102,6 +102,9 @@ class SimWorld:
         self.robot = SimRobot(self, body, self.config.robot)
         self.objects: list[SceneObject] = []
         self._proj = projection_matrix(self.camera)
+        self._rays: np.ndarray | None = None
+        # Lit colour of the table top (TinyRenderer's ambient + diffuse for an upward face).
+        self._table_rgb = np.clip(np.array(self.config.table_rgba[:3]) * 255 * 0.92, 0, 255).astype(np.uint8)
 
     # --- lifecycle ------------------------------------------------------------------------------
 
@@ -119,9 +122,12 @@ class SimWorld:
     def _make_table(self) -> int:
         half = [0.75, 0.8, 0.03]
         col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=self.client)
-        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=self.config.table_rgba,
-                                   physicsClientId=self.client)
+        # With the analytic table the renderer must skip it: a fully transparent visual is not drawn
+        # (a body without a visual shape would be drawn from its collision shape).
+        rgba = [1.0, 1.0, 1.0, 0.0] if self.config.analytic_table else list(self.config.table_rgba)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=self.client)
         body = pb.createMultiBody(0, col, vis, [0.55, 0, -half[2]], physicsClientId=self.client)
+        self._table_extent = (0.55 - half[0], 0.55 + half[0], -half[1], half[1])
         pb.changeDynamics(body, -1, lateralFriction=0.8, physicsClientId=self.client)
         return body
 
@@ -230,7 +236,36 @@ class SimWorld:
             physicsClientId=self.client)
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
         depth = depth_from_buffer(np.asarray(zbuf, dtype=np.float32).reshape(h, w), self.camera)
-        return Observation(rgb, depth, np.asarray(seg, dtype=np.int32).reshape(h, w), cam)
+        seg = np.asarray(seg, dtype=np.int32).reshape(h, w)
+        if self.config.analytic_table:
+            self._composite_table(cam, rgb, depth, seg)
+        return Observation(rgb, depth, seg, cam)
+
+    def _composite_table(self, cam: Pose, rgb: np.ndarray, depth: np.ndarray, seg: np.ndarray) -> None:
+        """Draw the table top (plane z = 0) by ray casting, in place, behind what was rendered.
+
+        TinyRenderer's cost is per covered pixel; the table covers most of every frame, so drawing
+        it analytically (flat colour, exact depth and segmentation) halves the render time.
+        """
+        if self._rays is None:
+            cfg = self.camera
+            f = cfg.focal_px
+            u = (np.arange(cfg.width) + 0.5 - cfg.width / 2) / f
+            v = (np.arange(cfg.height) + 0.5 - cfg.height / 2) / f
+            uu, vv = np.meshgrid(u, v)
+            self._rays = np.stack([uu, vv, np.ones_like(uu)], axis=-1).reshape(-1, 3)  # z = 1: depth = scale
+        d = self._rays @ cam.R.T  # (N, 3) world directions
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = -cam.t[2] / d[:, 2]
+        x = cam.t[0] + s * d[:, 0]
+        y = cam.t[1] + s * d[:, 1]
+        x0, x1, y0, y1 = self._table_extent
+        hit = (d[:, 2] < 0) & (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+        s = s.reshape(depth.shape)
+        hit = hit.reshape(depth.shape) & ((seg < 0) | (depth > s)) & (s < self.camera.far)
+        rgb[hit] = self._table_rgb
+        depth[hit] = s[hit]
+        seg[hit] = self.table
 
     # --- phrases and masks ----------------------------------------------------------------------
 

@@ -1,0 +1,223 @@
+"""Motion primitives that finish a task after the servo stage converged.
+
+They may use the simulator's kinematics (ray tests, link poses, joint axes): the servo stage
+brought the gripper point (or the carried object's feature point) onto the target in the image,
+and the primitive turns that image alignment into a 3-D motion:
+
+- `grasp`: cast the ray through the aligned pixel (default the gripper point (W/2, 4H/5)), find the
+  first object surface on it, go to a pre-grasp 8 cm before it along the approach axis (hand
+  orientation unchanged), descend along the approach axis, close, lift.
+- `place`: cast the ray through the aligned pixel past the carried object onto the container, move
+  the carried object over that point above the container's rim, lower it, open, retract.
+- `pull`: grasp the handle, then move the hand rigidly with the joint: along the drawer's sliding
+  axis, or around the door's hinge axis.
+- `pour`: move the bottle's mouth over the plate point, tilt the bottle about the fingers' axis.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Iterable
+
+import numpy as np
+import pybullet as pb
+from scipy.spatial.transform import Rotation
+
+from langservo.sim.camera import pixel_ray
+from langservo.sim.robot import Pose
+
+if TYPE_CHECKING:
+    from langservo.sim.world import SceneObject, SimWorld
+
+
+@dataclass(frozen=True)
+class PrimitiveResult:
+    ok: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class RayHit:
+    body: int
+    link: int
+    point: np.ndarray  # (3,) world m
+
+
+def cast_pixel(world: "SimWorld", pixel: tuple[float, float] | None, exclude: Iterable[int] = ()) -> RayHit | None:
+    """First surface along the camera ray through `pixel` (default gripper point), skipping bodies."""
+    cam = world.robot.camera_pose()
+    u, v = pixel if pixel is not None else world.camera.gripper_pixel
+    d = cam.R @ pixel_ray(u, v, world.camera)
+    skip = set(exclude) | {world.robot.body}
+    start = cam.t.copy()
+    for _ in range(8):
+        end = start + d * 2.5
+        hit = pb.rayTest(start.tolist(), end.tolist(), physicsClientId=world.client)[0]
+        if hit[0] < 0:
+            return None
+        point = np.array(hit[3])
+        if hit[0] not in skip:
+            return RayHit(hit[0], hit[1], point)
+        start = point + d * 1e-3
+    return None
+
+
+def _aabb(world: "SimWorld", body: int, link: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    if link is None:
+        lo, hi = pb.getAABB(body, -1, physicsClientId=world.client)
+        lo, hi = np.array(lo), np.array(hi)
+        for j in range(pb.getNumJoints(body, physicsClientId=world.client)):
+            a, b = pb.getAABB(body, j, physicsClientId=world.client)
+            lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+        return lo, hi
+    lo, hi = pb.getAABB(body, link, physicsClientId=world.client)
+    return np.array(lo), np.array(hi)
+
+
+def _owner(world: "SimWorld", body: int) -> "SceneObject | None":
+    for o in world.objects:
+        if o.body == body or body in o.particles:
+            return o
+    return None
+
+
+def grasp(world: "SimWorld", pixel: tuple[float, float] | None = None, depth: float = 0.02,
+          lift: float = 0.1, pregrasp: float = 0.08) -> PrimitiveResult:
+    """Descend along the approach axis onto what the pixel's ray hits, close, lift `lift` m."""
+    robot = world.robot
+    robot.open_gripper()
+    hit = cast_pixel(world, pixel)
+    if hit is None or hit.body in world.static_bodies:
+        return PrimitiveResult(False, "grasp: no object on the ray through the aligned pixel")
+    owner = _owner(world, hit.body)
+    hand = robot.hand_pose()
+    z = hand.R[:, 2]
+    goal = hit.point + z * depth
+    if owner is not None and hit.body in owner.particles and z[2] < -0.3:
+        # The ray went into an open container (pepper) from above: grip its upper wall instead.
+        _, hi = _aabb(world, owner.body)
+        goal = hit.point + z * ((hi[2] - 0.03 - hit.point[2]) / z[2])
+    if z[2] < -0.7:  # downward approach: keep the fingertips just above the table
+        goal[2] = max(goal[2], 0.008)
+    grasp_off = np.asarray(world.camera.grasp_point, dtype=float)
+
+    def hand_at(point: np.ndarray) -> Pose:
+        return Pose(hand.R, point - hand.R @ grasp_off)
+
+    robot.move_hand_to(hand_at(goal - z * pregrasp), duration=0.4)
+    dp, _ = robot.move_hand_to(hand_at(goal), duration=0.4, max_step=0.005)
+    if dp > 0.01:
+        return PrimitiveResult(False, f"grasp: could not reach the grasp pose (IK error {dp:.3f} m)")
+    robot.close_gripper()
+    held = robot.holding()
+    up = robot.hand_pose()
+    robot.move_hand_to(Pose(up.R, up.t + np.array([0, 0, lift])), duration=0.6)
+    world.step_time(0.2)
+    if held is None:
+        return PrimitiveResult(False, "grasp: the fingers closed on nothing")
+    return PrimitiveResult(True, "grasp: closed on an object and lifted")
+
+
+def place(world: "SimWorld", pixel: tuple[float, float] | None = None, clearance: float = 0.02) -> PrimitiveResult:
+    """Carry the held object over the container seen through `pixel`, lower it, open, retract."""
+    robot = world.robot
+    held = robot.holding()
+    if held is None:
+        return PrimitiveResult(False, "place: nothing is held")
+    carried = _owner(world, held[0])
+    exclude = {held[0]} | (set(carried.particles) if carried else set())
+    hit = cast_pixel(world, pixel, exclude)
+    if hit is None or hit.body in world.static_bodies:
+        return PrimitiveResult(False, "place: no container on the ray through the aligned pixel")
+    c_lo, c_hi = _aabb(world, hit.body)
+    o_lo, o_hi = _aabb(world, held[0])
+    centre = (o_lo + o_hi) / 2
+    safe = max(c_hi[2], o_lo[2]) + clearance + 0.02
+    hand = robot.hand_pose()
+    shift = np.array([hit.point[0] - centre[0], hit.point[1] - centre[1], safe - o_lo[2]])
+    robot.move_hand_to(Pose(hand.R, hand.t + np.array([0, 0, shift[2]])), duration=0.4)
+    hand = robot.hand_pose()
+    robot.move_hand_to(Pose(hand.R, hand.t + np.array([shift[0], shift[1], 0])), duration=0.6)
+    o_lo, _ = _aabb(world, held[0])
+    floor = hit.point[2] + clearance
+    hand = robot.hand_pose()
+    robot.move_hand_to(Pose(hand.R, hand.t + np.array([0, 0, min(0.0, floor - o_lo[2])])), duration=0.5,
+                       max_step=0.005)
+    robot.open_gripper()
+    hand = robot.hand_pose()
+    robot.move_hand_to(Pose(hand.R, hand.t - hand.R[:, 2] * 0.08 + np.array([0, 0, 0.05])), duration=0.4)
+    world.step_time(1.0)
+    return PrimitiveResult(True, "place: released over the container")
+
+
+def pull(world: "SimWorld", obj: "SceneObject", joint_link: int, pixel: tuple[float, float] | None = None,
+         fraction: float = 0.95, duration: float = 2.0) -> PrimitiveResult:
+    """Grasp the handle seen at `pixel`, then pull the door/drawer joint `joint_link` open."""
+    robot = world.robot
+    g = grasp(world, pixel, depth=0.008, lift=0.0, pregrasp=0.06)
+    if robot.holding() is None or robot.holding()[0] != obj.body:
+        return PrimitiveResult(False, f"pull: handle not grasped ({g.reason})")
+    info = pb.getJointInfo(obj.body, joint_link, physicsClientId=world.client)
+    lower, upper = info[8], info[9]
+    parent = info[16]
+    # getJointInfo gives the joint frame relative to the parent's centre-of-mass frame.
+    ppos, porn = ((pb.getBasePositionAndOrientation(obj.body, physicsClientId=world.client)) if parent < 0 else
+                  pb.getLinkState(obj.body, parent, computeForwardKinematics=True, physicsClientId=world.client)[0:2])
+    parent_pose = Pose.from_pb(ppos, porn)
+    joint_frame = parent_pose.compose(Pose.from_pb(info[14], info[15]))
+    axis = joint_frame.R @ np.array(info[13])
+    origin = joint_frame.t
+    start = robot.hand_pose()
+    q0 = pb.getJointState(obj.body, joint_link, physicsClientId=world.client)[0]
+    travel = fraction * (upper - lower) - (q0 - lower)
+    steps = max(10, int(abs(travel) / (0.01 if info[2] == pb.JOINT_PRISMATIC else 0.03)))
+    for k in range(1, steps + 1):
+        a = travel * k / steps
+        if info[2] == pb.JOINT_PRISMATIC:
+            target = Pose(start.R, start.t + axis * a)
+        else:
+            Rz = Rotation.from_rotvec(axis / np.linalg.norm(axis) * a).as_matrix()
+            target = Pose(Rz @ start.R, origin + Rz @ (start.t - origin))
+        dp, _ = robot.move_hand_to(target, duration=duration / steps)
+        if dp > 0.03:
+            break
+    robot.open_gripper()
+    world.step_time(0.3)
+    return PrimitiveResult(True, "pull: moved the handle along the joint")
+
+
+def pour(world: "SimWorld", pixel: tuple[float, float] | None = None, tilt: float = math.radians(125),
+         height: float = 0.1, duration: float = 2.0) -> PrimitiveResult:
+    """Move the held bottle's mouth above the plate point seen through `pixel`, then tilt it."""
+    robot = world.robot
+    held = robot.holding()
+    if held is None:
+        return PrimitiveResult(False, "pour: nothing is held")
+    bottle = _owner(world, held[0])
+    exclude = {held[0]} | (set(bottle.particles) if bottle else set())
+    hit = cast_pixel(world, pixel, exclude)
+    if hit is None or hit.body in world.static_bodies:
+        return PrimitiveResult(False, "pour: no plate on the ray through the aligned pixel")
+    lo, hi = _aabb(world, held[0])
+    mouth = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2]])
+    hand = robot.hand_pose()
+    robot.move_hand_to(Pose(hand.R, hand.t + np.array([0, 0, max(0.0, hit.point[2] + height - mouth[2])])),
+                       duration=0.5)
+    lo, hi = _aabb(world, held[0])
+    mouth = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2]])
+    hand = robot.hand_pose()
+    goal = np.array([hit.point[0], hit.point[1], hit.point[2] + height])
+    robot.move_hand_to(Pose(hand.R, hand.t + goal - mouth), duration=0.8)
+    hand = robot.hand_pose()
+    # Tilt about a horizontal axis through the mouth: the fingers' closing axis, made horizontal.
+    axis = hand.R[:, 1] - np.dot(hand.R[:, 1], [0, 0, 1]) * np.array([0, 0, 1.0])
+    if np.linalg.norm(axis) < 1e-3:
+        axis = np.cross([0, 0, 1.0], hand.R[:, 2])
+    axis /= np.linalg.norm(axis)
+    steps = 25
+    for k in range(1, steps + 1):
+        Rt = Rotation.from_rotvec(axis * tilt * k / steps).as_matrix()
+        robot.move_hand_to(Pose(Rt @ hand.R, goal + Rt @ (hand.t - goal)), duration=duration / steps)
+    world.step_time(1.5)
+    return PrimitiveResult(True, "pour: tilted the bottle over the plate")
