@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import torch
@@ -41,27 +42,56 @@ def hf_cache_dir() -> str:
     return str(constants.HF_HUB_CACHE)
 
 
+def hub_reachable(timeout_s: float = 2.0) -> bool:
+    """Whether the Hugging Face endpoint answers a TCP connection (skips slow download retries offline)."""
+    import socket
+    from urllib.parse import urlparse
+
+    from huggingface_hub import constants
+
+    if constants.HF_HUB_OFFLINE:
+        return False
+    url = urlparse(constants.ENDPOINT)
+    try:
+        with socket.create_connection((url.hostname, url.port or 443), timeout=timeout_s):
+            return True
+    except OSError:
+        return False
+
+
 def load_clip_model(cfg: CLIPU2NetConfig) -> nn.Module:
     """Build transformers' CLIPModel: random weights from ``cfg.clip_config``, else load ``cfg.backbone``.
 
-    Raises BackboneNotFoundError (one message: id, cache folder, how to pass a folder) when the weights
-    are neither in a local folder nor in the Hugging Face cache and cannot be downloaded.
+    Local folder or Hugging Face cache first; a download is tried only when the hub is reachable.
+    Raises BackboneNotFoundError (one message: id, cache folder, how to pass a folder) otherwise.
     """
     from transformers import CLIPConfig, CLIPModel
 
     if cfg.clip_config is not None:
         return CLIPModel(CLIPConfig(**cfg.clip_config)).eval()
     try:
-        return CLIPModel.from_pretrained(cfg.backbone).eval()
-    except (OSError, ValueError) as exc:  # OSError: not found/offline; ValueError: malformed repo id
+        return CLIPModel.from_pretrained(cfg.backbone, local_files_only=True).eval()
+    except (OSError, ValueError) as exc:  # OSError: not found; ValueError: malformed repo id
+        local_error: Exception = exc
+    if cfg.backbone.startswith(("/", ".", "~")) or os.path.exists(os.path.expanduser(cfg.backbone)):
         raise BackboneNotFoundError(
-            f"cannot load the CLIP backbone {cfg.backbone!r}: it is not a local folder and not in the "
-            f"Hugging Face cache ({hf_cache_dir()}), and it could not be downloaded ({type(exc).__name__}). "
-            "Download it once while online (e.g. `huggingface-cli download openai/clip-vit-base-patch16`), "
-            "or pass a local folder holding a transformers CLIPModel (config.json + model.safetensors), e.g. "
-            "`CLIPU2NetConfig(backbone='/path/to/clip-vit-base-patch16')` or `--backbone /path/to/folder`; "
-            "`--random-init` builds the architecture with random weights offline."
-        ) from exc
+            f"cannot load the CLIP backbone from folder {cfg.backbone!r}: it does not exist or holds no "
+            f"transformers CLIPModel (config.json + model.safetensors): {local_error}"
+        ) from local_error
+    online = hub_reachable()
+    if online:
+        try:
+            return CLIPModel.from_pretrained(cfg.backbone).eval()
+        except (OSError, ValueError) as exc:
+            local_error = exc
+    why = f"download failed: {local_error}" if online else "the Hugging Face hub is not reachable (offline)"
+    raise BackboneNotFoundError(
+        f"cannot load the CLIP backbone {cfg.backbone!r}: it is not a local folder and not in the "
+        f"Hugging Face cache ({hf_cache_dir()}), and {why}. Download it once while online "
+        f"(e.g. `huggingface-cli download {cfg.backbone}`), or pass a local folder holding a transformers "
+        "CLIPModel (config.json + model.safetensors), e.g. `CLIPU2NetConfig(backbone='/path/to/clip-vit-base-patch16')` "
+        "or `--backbone /path/to/folder`; `--random-init` builds the architecture with random weights offline."
+    ) from local_error
 
 
 class CLIPBackbone(nn.Module):

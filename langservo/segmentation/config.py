@@ -209,7 +209,7 @@ class CLIPU2NetConfig:
             image_size=image_size,
             extract_layers=extract,
             freeze_backbone=False,
-            backbone="random-init",
+            backbone="compact-from-scratch",  # a name only: weights live in the checkpoint
         )
         params.update(overrides)
         return cls(**params)

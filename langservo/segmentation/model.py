@@ -66,6 +66,8 @@ class CLIPU2Net(nn.Module):
         self.decoder = DECODERS[cfg.decoder](cfg, self.backbone.vision_dim)
         self._tokenizer = tokenizer
         self._tokenizer_dir: str | None = None  # set by from_pretrained when the checkpoint holds one
+        # Where the CLIP weights came from: "pretrained" (id/folder), "random" (clip_config) or "checkpoint".
+        self.backbone_source = "random" if cfg.clip_config is not None else "pretrained"
 
     # --- construction -----------------------------------------------------------------------
     @classmethod
@@ -146,8 +148,8 @@ class CLIPU2Net(nn.Module):
             "head_mb": round(head * 4 / 1e6, 3),
             "backbone_params": backbone,
             "backbone_frozen": self.config.freeze_backbone,
-            "backbone": self.config.backbone if self.config.clip_config is None else
-            f"{self.config.backbone} (random init from clip_config)",
+            "backbone": self.config.backbone,
+            "backbone_source": self.backbone_source,
             "variant": self.config.variant,
             "image_size": self.config.image_size,
         }
@@ -222,4 +224,6 @@ class CLIPU2Net(nn.Module):
         if any((directory / f).is_file() for f in TOKENIZER_FILES):
             model._tokenizer_dir = str(directory)
         load_weights(model, directory / WEIGHTS_NAME, include_backbone=stored, map_location=map_location)
+        if stored:
+            model.backbone_source = "checkpoint"
         return model.eval()

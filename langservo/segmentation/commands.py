@@ -1,0 +1,134 @@
+"""CLI: `langservo segment` (masks + overlay for prompts) and `langservo model-info` (size of a CLIPU2Net)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+# Overlay colours per prompt (RGB), cycled.
+PALETTE: tuple[tuple[int, int, int], ...] = (
+    (255, 64, 64), (64, 160, 255), (64, 220, 96), (255, 200, 32), (200, 80, 255), (32, 220, 220),
+)
+USER_ERRORS = (FileNotFoundError, ValueError, OSError, TypeError)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    seg = subparsers.add_parser("segment", help="segment an image for one or more referring prompts")
+    seg.add_argument("image", help="image file (PNG/JPEG; grey and RGBA are converted)")
+    seg.add_argument("--prompt", action="append", required=True, help="referring expression (repeatable)")
+    seg.add_argument("--model", default=None, help="CLIPU2Net checkpoint folder (default: the built-in model)")
+    seg.add_argument("--backbone", default=None, help="CLIP id/folder overriding the checkpoint's backbone reference")
+    seg.add_argument("--out", default=None, help="output folder (default: ./<image name>_segments)")
+    seg.add_argument("--precision", choices=("bf16", "fp32"), default="bf16", help="bf16 autocast or fp32")
+    seg.add_argument("--device", default="cpu")
+    seg.set_defaults(func=run_segment)
+
+    info = subparsers.add_parser("model-info", help="print a CLIPU2Net's trainable parameter count and size")
+    info.add_argument("--model", default=None, help="checkpoint folder (default: the built-in model)")
+    info.add_argument("--random-init", action="store_true", help="the paper's architecture with a random ViT-B/16 (offline)")
+    info.add_argument("--backbone", default=None, help="CLIP id/folder: build the paper's model on these weights")
+    info.add_argument("--variant", default="full", help="architecture variant with --random-init/--backbone")
+    info.add_argument("--json", action="store_true", help="print one JSON object")
+    info.set_defaults(func=run_model_info)
+
+
+def slug(text: str, limit: int = 40) -> str:
+    """File-name-safe form of a prompt."""
+    s = re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")
+    return (s or "prompt")[:limit]
+
+
+def save_png_atomic(array: np.ndarray, path: Path) -> None:
+    from PIL import Image
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
+    os.close(fd)
+    try:
+        Image.fromarray(array).save(tmp, format="PNG")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def overlay(rgb: np.ndarray, maps: np.ndarray, alpha: float = 0.55) -> np.ndarray:
+    """(H,W,3) uint8 image and (K,H,W) saliency in [0,1] -> (H,W,3) uint8 with each map tinted in."""
+    out = rgb.astype(np.float32)
+    for k, s in enumerate(maps):
+        colour = np.asarray(PALETTE[k % len(PALETTE)], dtype=np.float32)
+        w = (alpha * s)[:, :, None]
+        out = out * (1.0 - w) + colour * w
+    return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+
+
+def run_segment(args: argparse.Namespace) -> int:
+    import torch
+
+    from .loading import load_model
+    from .predictor import SegmentationPredictor, check_prompts, load_rgb
+
+    try:
+        prompts = check_prompts(args.prompt)
+        rgb = load_rgb(args.image)
+        model = load_model(args.model, device=args.device, backbone=args.backbone)
+        dtype = torch.bfloat16 if args.precision == "bf16" else None
+        maps = SegmentationPredictor(model, device=args.device, dtype=dtype).predict(rgb, prompts)
+    except USER_ERRORS as exc:
+        print(f"langservo segment: error: {exc}", file=sys.stderr)
+        return 2
+    stem = Path(args.image).stem
+    out = Path(args.out) if args.out else Path(f"{stem}_segments")
+    out.mkdir(parents=True, exist_ok=True)
+    for k, (prompt, s) in enumerate(zip(prompts, maps)):
+        path = out / f"{stem}_mask{k}_{slug(prompt)}.png"
+        save_png_atomic(np.clip(s * 255.0 + 0.5, 0, 255).astype(np.uint8), path)
+        print(f"{path}  '{prompt}'  (mean saliency {float(s.mean()):.3f})")
+    path = out / f"{stem}_overlay.png"
+    save_png_atomic(overlay(rgb, maps), path)
+    print(path)
+    return 0
+
+
+def describe(args: argparse.Namespace) -> dict:
+    """Build/load the model the options name and return its summary (plus 'path' for a folder)."""
+    from .config import CLIPU2NetConfig
+    from .loading import builtin_model_dir, load_model
+    from .model import CLIPU2Net
+
+    if args.random_init:
+        model = CLIPU2Net.random_init(CLIPU2NetConfig(variant=args.variant))
+        return model.parameter_summary()
+    if args.model is None and args.backbone is not None:
+        model = CLIPU2Net(CLIPU2NetConfig(backbone=args.backbone, variant=args.variant))
+        return model.parameter_summary()
+    model = load_model(args.model, backbone=args.backbone)
+    summary = model.parameter_summary()
+    summary["path"] = str(Path(args.model).resolve() if args.model else builtin_model_dir())
+    summary["builtin"] = args.model is None
+    return summary
+
+
+def run_model_info(args: argparse.Namespace) -> int:
+    try:
+        summary = describe(args)
+    except USER_ERRORS as exc:
+        print(f"langservo model-info: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(summary, sort_keys=True))
+    else:
+        print(f"CLIPU2Net ({summary['variant']}), backbone {summary['backbone']} "
+              f"(weights: {summary['backbone_source']}), input {summary['image_size']} px")
+        print(f"trainable parameters: {summary['trainable_params']:,} ({summary['trainable_mb']:.2f} MB fp32)")
+        print(f"head (fusion + decoder): {summary['head_params']:,} ({summary['head_mb']:.2f} MB)")
+        print(f"CLIP backbone: {summary['backbone_params']:,} ({'frozen' if summary['backbone_frozen'] else 'trainable'})")
+        if "path" in summary:
+            print(f"path: {summary['path']}")
+    return 0
