@@ -105,12 +105,12 @@ def _stem(z: float) -> Shape:
 def _fruits() -> list[ObjectSpec]:
     return [
         _item("apple", "red", _ph("apple", "red apple"), "round",
-              S.sphere("apple", RED, 0.038, 0.15, (_stem(0.08),)), radius=0.045),
+              S.sphere("apple", RED, 0.034, 0.15, (_stem(0.072),)), radius=0.045),
         _item("lemon", "yellow", _ph("lemon", "yellow lemon"), "round",
               S.lying_capsule("lemon", YELLOW, 0.027, 0.02, 0.1), radius=0.04),
         _item("red pepper", "red", _ph("red pepper", "red bell pepper", "pepper"), "round",
-              S.sphere("red_pepper", _rgb(0.8, 0.05, 0.05), 0.036, 0.15,
-                       (Shape("cylinder", (0.006, 0.02), (0, 0, 0.078), rgba=LEAF),)), radius=0.045),
+              S.sphere("red_pepper", _rgb(0.8, 0.05, 0.05), 0.033, 0.15,
+                       (Shape("cylinder", (0.006, 0.02), (0, 0, 0.072), rgba=LEAF),)), radius=0.045),
         _item("carrot", "orange", _ph("carrot", "orange carrot"), "elongated",
               S.lying_capsule("carrot", ORANGE, 0.014, 0.12, 0.08,
                               (Shape("cylinder", (0.008, 0.04), (-0.09, 0, 0.014), (0, HALF_PI, 0), rgba=LEAF),)),
@@ -222,8 +222,8 @@ def _tools() -> list[ObjectSpec]:
 
 def _cutlery() -> list[ObjectSpec]:
     fork = [Link("fork", (
-        Shape("box", (0.11, 0.014, 0.004), (-0.03, 0, 0.002)),
-        Shape("box", (0.05, 0.026, 0.003), (0.05, 0, 0.002)),
+        Shape("box", (0.11, 0.014, 0.006), (-0.03, 0, 0.003)),
+        Shape("box", (0.05, 0.026, 0.004), (0.05, 0, 0.002)),
     ), SILVER, 0.04)]
     spoon = S.tool("spoon_handle", "spoon_bowl", SILVER, SILVER,
                    Shape("box", (0.12, 0.014, 0.004), (-0.04, 0, 0.002)),
@@ -239,7 +239,7 @@ def _cutlery() -> list[ObjectSpec]:
 
 def _tea_glasses() -> list[ObjectSpec]:
     tea_bag = [Link("tea_bag", (
-        Shape("box", (0.05, 0.06, 0.008), (0, 0, 0.004)),
+        Shape("box", (0.045, 0.055, 0.014), (0, 0, 0.007)),  # a plump (pyramid-style) bag: graspable
         Shape("box", (0.015, 0.02, 0.002), (0.06, 0, 0.001), rgba=_rgb(0.9, 0.2, 0.2)),
         Shape("box", (0.03, 0.002, 0.002), (0.035, 0, 0.002), rgba=WHITE, collision=False),
     ), _rgb(0.85, 0.75, 0.55), 0.01)]

@@ -63,6 +63,22 @@ def cast_pixel(world: "SimWorld", pixel: tuple[float, float] | None, exclude: It
     return None
 
 
+def cast_near(world: "SimWorld", pixel: tuple[float, float] | None, radius_px: float = 0.0,
+              exclude: Iterable[int] = ()) -> RayHit | None:
+    """`cast_pixel`, and when that hits nothing movable, the nearest object hit on rings of rays
+    up to `radius_px` around the pixel (a mask's centroid can fall just off a curved object)."""
+    hit = cast_pixel(world, pixel, exclude)
+    if (hit is not None and hit.body not in world.static_bodies) or radius_px <= 0:
+        return hit
+    u0, v0 = pixel if pixel is not None else world.camera.gripper_pixel
+    for r in np.arange(2.0, radius_px + 1e-9, 2.0):
+        for a in np.linspace(0, 2 * math.pi, 16, endpoint=False):
+            h = cast_pixel(world, (u0 + r * math.cos(a), v0 + r * math.sin(a)), exclude)
+            if h is not None and h.body not in world.static_bodies:
+                return h
+    return hit
+
+
 def _aabb(world: "SimWorld", body: int, link: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     if link is None:
         lo, hi = pb.getAABB(body, -1, physicsClientId=world.client)
@@ -82,24 +98,35 @@ def _owner(world: "SimWorld", body: int) -> "SceneObject | None":
     return None
 
 
-def grasp(world: "SimWorld", pixel: tuple[float, float] | None = None, depth: float = 0.02,
-          lift: float = 0.1, pregrasp: float = 0.08) -> PrimitiveResult:
-    """Descend along the approach axis onto what the pixel's ray hits, close, lift `lift` m."""
+def grasp(world: "SimWorld", pixel: tuple[float, float] | None = None, depth: float = 0.035,
+          lift: float = 0.15, pregrasp: float = 0.08, search_px: float = 12.0) -> PrimitiveResult:
+    """Descend along the approach axis onto what the pixel's ray hits, close, lift `lift` m.
+
+    When the ray meets no object, rays within `search_px` (at 336 px; scaled) are tried."""
     robot = world.robot
     robot.open_gripper()
-    hit = cast_pixel(world, pixel)
+    hit = cast_near(world, pixel, search_px * world.camera.width / 336)
     if hit is None or hit.body in world.static_bodies:
         return PrimitiveResult(False, "grasp: no object on the ray through the aligned pixel")
     owner = _owner(world, hit.body)
     hand = robot.hand_pose()
-    z = hand.R[:, 2]
-    goal = hit.point + z * depth
-    if owner is not None and hit.body in owner.particles and z[2] < -0.3:
-        # The ray went into an open container (pepper) from above: grip its upper wall instead.
-        _, hi = _aabb(world, owner.body)
-        goal = hit.point + z * ((hi[2] - 0.03 - hit.point[2]) / z[2])
-    if z[2] < -0.7:  # downward approach: keep the fingertips just above the table
-        goal[2] = max(goal[2], 0.008)
+    x, z = hand.R[:, 0], hand.R[:, 2]
+    # Across the fingers (hand y) the servo decided where to grasp: keep the ray hit's coordinate.
+    # Along the image's vertical (hand x) and the approach (hand z) use the centre of the hit
+    # link (of the whole container when the ray went into its contents), but reach at most
+    # `depth` past the link's near side (the fingers are 5 cm long).
+    if owner is not None and hit.body in owner.particles:
+        lo, hi = _aabb(world, owner.body)
+    else:
+        lo, hi = _aabb(world, hit.body, hit.link)
+    c = (lo + hi) / 2
+    goal = hit.point + np.dot(c - hit.point, x) * x + np.dot(c - hit.point, z) * z
+    corners = np.array([[a, b, d] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for d in (lo[2], hi[2])])
+    near = float(np.min(corners @ z))
+    if float(goal @ z) > near + depth:
+        goal = goal + (near + depth - float(goal @ z)) * z
+    if z[2] < -0.7:  # downward approach: fingertips no lower than just above what the object lies on
+        goal[2] = max(goal[2], float(lo[2]) + 0.012)  # the fingertips reach 11 mm past the gripper point
     grasp_off = np.asarray(world.camera.grasp_point, dtype=float)
 
     def hand_at(point: np.ndarray) -> Pose:
@@ -109,7 +136,7 @@ def grasp(world: "SimWorld", pixel: tuple[float, float] | None = None, depth: fl
     dp, _ = robot.move_hand_to(hand_at(goal), duration=0.4, max_step=0.005)
     if dp > 0.01:
         return PrimitiveResult(False, f"grasp: could not reach the grasp pose (IK error {dp:.3f} m)")
-    robot.close_gripper()
+    robot.close_gripper(prefer_body=hit.body if owner is None or hit.body == owner.body else owner.body)
     held = robot.holding()
     up = robot.hand_pose()
     robot.move_hand_to(Pose(up.R, up.t + np.array([0, 0, lift])), duration=0.6)
@@ -127,7 +154,7 @@ def place(world: "SimWorld", pixel: tuple[float, float] | None = None, clearance
         return PrimitiveResult(False, "place: nothing is held")
     carried = _owner(world, held[0])
     exclude = {held[0]} | (set(carried.particles) if carried else set())
-    hit = cast_pixel(world, pixel, exclude)
+    hit = cast_near(world, pixel, 12.0 * world.camera.width / 336, exclude)
     if hit is None or hit.body in world.static_bodies:
         return PrimitiveResult(False, "place: no container on the ray through the aligned pixel")
     c_lo, c_hi = _aabb(world, hit.body)
@@ -155,7 +182,7 @@ def pull(world: "SimWorld", obj: "SceneObject", joint_link: int, pixel: tuple[fl
          fraction: float = 0.95, duration: float = 2.0) -> PrimitiveResult:
     """Grasp the handle seen at `pixel`, then pull the door/drawer joint `joint_link` open."""
     robot = world.robot
-    g = grasp(world, pixel, depth=0.008, lift=0.0, pregrasp=0.06)
+    g = grasp(world, pixel, lift=0.0, pregrasp=0.06)
     if robot.holding() is None or robot.holding()[0] != obj.body:
         return PrimitiveResult(False, f"pull: handle not grasped ({g.reason})")
     info = pb.getJointInfo(obj.body, joint_link, physicsClientId=world.client)
@@ -196,7 +223,7 @@ def pour(world: "SimWorld", pixel: tuple[float, float] | None = None, tilt: floa
         return PrimitiveResult(False, "pour: nothing is held")
     bottle = _owner(world, held[0])
     exclude = {held[0]} | (set(bottle.particles) if bottle else set())
-    hit = cast_pixel(world, pixel, exclude)
+    hit = cast_near(world, pixel, 12.0 * world.camera.width / 336, exclude)
     if hit is None or hit.body in world.static_bodies:
         return PrimitiveResult(False, "pour: no plate on the ray through the aligned pixel")
     lo, hi = _aabb(world, held[0])

@@ -174,10 +174,15 @@ class SimRobot:
         self.release()
         self._drive_fingers(panda.FINGER_OPEN, max_time=0.6)
 
-    def close_gripper(self) -> None:
+    def close_gripper(self, prefer_body: int | None = None) -> None:
+        """Close until the fingers stall; hold what they touch (see the module docstring).
+
+        `prefer_body`: when several objects touch the fingers, hold this one (the primitive's
+        target) if it is among them.
+        """
         self._drive_fingers(0.0, max_time=0.8)
         if self.config.hold_with_constraint and self.grasp is None:
-            self._attach_contact()
+            self._attach_contact(prefer_body)
 
     # --- kinematics -----------------------------------------------------------------------------
 
@@ -320,22 +325,30 @@ class SimRobot:
                 if abs(w - 2 * target) < 1e-3 or stalled >= 3:
                     break
 
-    def _attach_contact(self) -> None:
-        touch: dict[tuple[int, int], set[int]] = {}
+    def _attach_contact(self, prefer_body: int | None = None) -> None:
+        touch: dict[tuple[int, int], set[int]] = {}  # pinching contacts
+        anyhow: dict[tuple[int, int], set[int]] = {}  # all contacts
+        closing_axis = self.hand_pose().R[:, 1]
         for finger in (panda.LEFT_FINGER, panda.RIGHT_FINGER):
             for c in pb.getContactPoints(bodyA=self.body, linkIndexA=finger, physicsClientId=self._cid):
                 if c[2] in self._world.static_bodies or c[2] == self.body:
                     continue
-                touch.setdefault((c[2], c[4]), set()).add(finger)
-        if not touch:
-            return
+                anyhow.setdefault((c[2], c[4]), set()).add(finger)
+                # A pinch pushes along the closing axis; a fingertip resting on a plate does not.
+                if abs(float(np.dot(c[7], closing_axis))) >= 0.2:
+                    touch.setdefault((c[2], c[4]), set()).add(finger)
+        width = self.finger_width()
         both = [k for k, f in touch.items() if len(f) == 2]
-        if both:
-            body, link = both[0]
-        elif self.finger_width() > 0.003:
-            body, link = next(iter(touch))
-        else:
+        preferred_both = [k for k in both if k[0] == prefer_body]
+        # The preferred object (the primitive's target) also counts when both fingers touch it
+        # at all with the gripper not fully shut (flat objects), or one finger pinches it while
+        # the gripper stalled open (awkwardly placed objects). Anything else must be pinched.
+        preferred_loose = [k for k, f in anyhow.items() if k[0] == prefer_body and len(f) == 2] if width > 1e-3 else []
+        preferred_one = [k for k in touch if k[0] == prefer_body] if width > 0.003 else []
+        group = preferred_both or both or preferred_loose or preferred_one
+        if not group:
             return
+        body, link = group[0]
         # Constraint frames are relative to the links' centre-of-mass (inertial) frames.
         st = pb.getLinkState(self.body, panda.HAND_LINK, computeForwardKinematics=True, physicsClientId=self._cid)
         hand = Pose.from_pb(st[0], st[1])
