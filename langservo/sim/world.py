@@ -193,8 +193,9 @@ class SimWorld:
             dx, dy = ring[k % len(ring)]
             z = pos[2] + 0.012 + (k // len(ring)) * 2.1 * r
             b = pb.createMultiBody(0.002, col, vis, [pos[0] + dx, pos[1] + dy, z], physicsClientId=self.client)
+            # Swept-sphere CCD: small fast spheres would otherwise tunnel through thin walls.
             pb.changeDynamics(b, -1, lateralFriction=0.6, restitution=0.0, rollingFriction=0.002,
-                              physicsClientId=self.client)
+                              ccdSweptSphereRadius=0.8 * r, physicsClientId=self.client)
             out.append(b)
         return out
 

@@ -1,0 +1,159 @@
+"""Task scenes, SimRobot and success checks of langservo.sim (scripted with sim kinematics)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as pb
+import pytest
+
+from langservo.robot import Robot
+from langservo.sim import SimConfig, SimRobotConfig, SimWorld
+from langservo.sim.robot import Pose
+from langservo.sim.scripted import align_carried, align_gripper
+from langservo.suite import load_tasks
+
+
+def make_world(size: int = 64, **robot) -> SimWorld:
+    return SimWorld(SimConfig(image_size=size, robot=SimRobotConfig(**robot)))
+
+
+def test_every_task_builds_with_its_target_in_view():
+    with make_world(64) as world:
+        rng = np.random.default_rng(0)
+        for row in load_tasks():
+            scene = world.reset_task(row.id, rng, distractors=0)
+            obs = world.observe()
+            mask = scene.mask(scene.grasp_prompt, obs)
+            assert scene.start_view_ok and mask.sum() >= 6, f"{row.id}: {scene.grasp_prompt!r} not in view"
+            if scene.place_prompt:
+                assert world.resolve(scene.place_prompt)[0] is scene.target
+
+
+def test_task_views_and_bad_view():
+    with make_world(64) as world:
+        rng = np.random.default_rng(1)
+        assert world.reset_task("rg12", rng, view="front").view == "front"
+        assert world.reset_task("rg12", rng, view="top").view == "top"
+        with pytest.raises(ValueError, match="view"):
+            world.reset_task("rg12", rng, view="sideways")
+        with pytest.raises(KeyError, match="unknown task id"):
+            world.reset_task("xx99", rng)
+
+
+def test_robot_protocol_cartesian_integrates_executed_motion():
+    with make_world(64) as world:
+        world.reset_task("rg01", np.random.default_rng(2), view="top", distractors=0)
+        robot = world.robot
+        assert isinstance(robot, Robot)
+        assert robot.control_space == "cartesian" and robot.axis_names == ("vx", "vy", "vz", "wz")
+        cam0 = robot.camera_pose()
+        p0 = robot.positions()
+        robot.command_velocity(np.array([0.05, 0.0, 0.02, 0.3]), 0.2)
+        dq = robot.positions() - p0
+        assert np.allclose(dq, [0.01, 0.0, 0.004, 0.06], atol=1e-3)
+        cam1 = robot.camera_pose()
+        assert np.allclose(cam0.R.T @ (cam1.t - cam0.t), [0.01, 0.0, 0.004], atol=1e-3)
+        # limits clip; shape errors are explained
+        robot.command_velocity(np.array([10.0, 0, 0, 0]), 0.1)
+        assert robot.positions()[0] - dq[0] - p0[0] == pytest.approx(0.1 * robot.velocity_limits()[0], abs=1e-3)
+        with pytest.raises(ValueError, match="shape"):
+            robot.command_velocity(np.zeros(3), 0.1)
+        assert robot.camera_image().shape == (64, 64, 3)
+
+
+def test_robot_joint_mode():
+    with make_world(64, control_space="joint") as world:
+        robot = world.robot
+        assert robot.dof == 7 and robot.control_space == "joint"
+        q0 = robot.positions()
+        robot.command_velocity(np.full(7, 0.2), 0.1)
+        assert np.allclose(robot.positions() - q0, 0.02, atol=1e-4)
+
+
+def test_reach_and_grasp_success_and_failure():
+    with make_world(96) as world:
+        scene = world.reset_task("rg01", np.random.default_rng(0), view="top", distractors=0)
+        assert not scene.success()
+        align_gripper(world, scene.grasp_object)
+        assert scene.grasp().ok
+        ok, reason = scene.check()
+        assert ok, reason
+        # failure: close on the empty table far from the apple
+        scene = world.reset_task("rg01", np.random.default_rng(0), view="top", distractors=0)
+        world.robot.solve_ik(Pose(world.robot.hand_pose().R, np.array([0.45, 0.3, 0.25])))
+        scene.grasp(pixel=(48.0, 76.8))
+        ok, reason = scene.check()
+        assert not ok and "not held" in reason
+
+
+def test_pick_and_place_success_and_failure():
+    with make_world(96) as world:
+        scene = world.reset_task("pp02", np.random.default_rng(0), view="top", distractors=0)
+        align_gripper(world, scene.carried)
+        assert scene.grasp().ok and scene.stage == "place"
+        assert scene.view_place_target(np.random.default_rng(0))
+        px = align_carried(world, scene.carried, scene.target)
+        scene.place(px)
+        ok, reason = scene.check()
+        assert ok, reason
+        # failure: let go over the bare table
+        scene = world.reset_task("pp02", np.random.default_rng(0), view="top", distractors=0)
+        align_gripper(world, scene.carried)
+        scene.grasp()
+        hand = world.robot.hand_pose()
+        world.robot.move_hand_to(Pose(hand.R, np.array([0.42, 0.3, hand.t[2]])))
+        world.robot.open_gripper()
+        world.step_time(1.0)
+        ok, reason = scene.check()
+        assert not ok and "table" in reason
+
+
+def test_pull_open_drawer_success_and_failure():
+    with make_world(96) as world:
+        scene = world.reset_task("po03", np.random.default_rng(1), distractors=0)
+        ok, reason = scene.check()
+        assert not ok and "opened" in reason
+        align_gripper(world, scene.target, scene.target_part.name, across_long_axis=True)
+        scene.pull()
+        ok, reason = scene.check()
+        assert ok, reason
+
+
+def test_pour_check_true_over_plate_false_over_table():
+    """The pour check: bottle turned over above the plate vs above the bare table (scripted)."""
+    for over_plate in (True, False):
+        with make_world(64) as world:
+            scene = world.reset_task("gp01", np.random.default_rng(0), distractors=0)
+            bottle, plate = scene.carried, scene.target
+            pos, _ = pb.getBasePositionAndOrientation(plate.body, physicsClientId=world.client)
+            x, y = (pos[0], pos[1]) if over_plate else (pos[0], pos[1] + (0.3 if pos[1] < 0 else -0.3))
+            # Hold the bottle by its mouth 15 cm above (x, y), then tip it over about the mouth in 1 s.
+            lo, hi = pb.getAABB(bottle.body, -1, physicsClientId=world.client)
+            com, _ = pb.getBasePositionAndOrientation(bottle.body, physicsClientId=world.client)
+            mouth = [0, 0, hi[2] - com[2]]
+            shift = np.array([x, y, 0.15]) - np.array([com[0], com[1], hi[2]])
+            for body in [bottle.body] + bottle.particles:  # teleport bottle and contents together
+                p, q = pb.getBasePositionAndOrientation(body, physicsClientId=world.client)
+                pb.resetBasePositionAndOrientation(body, np.array(p) + shift, q, physicsClientId=world.client)
+            cid = pb.createConstraint(bottle.body, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], mouth,
+                                      [x, y, 0.15], physicsClientId=world.client)
+            pb.changeConstraint(cid, [x, y, 0.15], maxForce=200, physicsClientId=world.client)
+            world.step_time(0.5)
+            for k in range(1, 21):
+                a = math.radians(150) * k / 20
+                pb.changeConstraint(cid, [x, y, 0.15], pb.getQuaternionFromEuler([a, 0, 0]), maxForce=200,
+                                    physicsClientId=world.client)
+                world.step_time(0.05)
+            world.step_time(1.5)
+            ok, reason = scene.check()
+            assert ok == over_plate, reason
+
+
+def test_unknown_prompt_errors_are_clear():
+    with make_world(64) as world:
+        world.reset_task("rg02", np.random.default_rng(0), distractors=0)
+        obs = world.observe()
+        with pytest.raises(KeyError, match="unknown phrase"):
+            world.mask_for("the purple elephant", obs)
