@@ -20,12 +20,12 @@ N_OUTPUTS = 5  # fuse, S1, S2, S3, S4
 
 
 def tokens_to_map(tokens: torch.Tensor, grid: tuple[int, int]) -> torch.Tensor:
-    """(B, L, D) patch tokens -> (B, D, h, w) feature map."""
+    """(B, L, D) patch tokens -> (B, D, h, w) feature map (a channels-last view, no copy)."""
     b, n, d = tokens.shape
     h, w = grid
     if n != h * w:
         raise ValueError(f"{n} tokens do not fill a {h}x{w} patch grid")
-    return tokens.transpose(1, 2).reshape(b, d, h, w)
+    return tokens.reshape(b, h, w, d).permute(0, 3, 1, 2)
 
 
 def broadcast_to(x: torch.Tensor, k: int) -> torch.Tensor:

@@ -8,15 +8,31 @@ from torch import nn
 
 
 class ConvBNReLU(nn.Module):
-    """3x3 conv (optionally dilated / strided) + BatchNorm + ReLU."""
+    """3x3 conv (optionally dilated / strided) + BatchNorm + ReLU.
+
+    In eval mode the BatchNorm is folded into the conv weights on the fly (exact; saves a pass over
+    the activations, which dominates at H/2 on CPUs); training uses the BatchNorm as usual.
+    """
 
     def __init__(self, cin: int, cout: int, dilation: int = 1, stride: int = 1) -> None:
         super().__init__()
         self.conv = nn.Conv2d(cin, cout, 3, stride=stride, padding=dilation, dilation=dilation)
         self.bn = nn.BatchNorm2d(cout)
 
+    def folded(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Conv weight and bias with the BatchNorm's running statistics folded in."""
+        bn = self.bn
+        scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
+        weight = self.conv.weight * scale.view(-1, 1, 1, 1)
+        bias = (self.conv.bias - bn.running_mean) * scale + bn.bias
+        return weight, bias
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.relu(self.bn(self.conv(x)))
+        if self.training or self.bn.running_var is None:
+            return F.relu(self.bn(self.conv(x)))
+        weight, bias = self.folded()
+        c = self.conv
+        return F.relu(F.conv2d(x, weight, bias, c.stride, c.padding, c.dilation), inplace=True)
 
 
 def upsample_like(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
