@@ -16,12 +16,29 @@ Quick use::
     mask = world.mask_for("the lemon", obs)   # GT mask; KeyError unknown phrase, LookupError absent/ambiguous
 
     # suite tasks
-    scene = world.reset_task("rg01", rng, view=None)     # TaskScene; view "top" | "front" | None (random allowed)
-    robot = world.robot                                  # SimRobot, implements langservo.robot.Robot
-    ...servo with robot.command_velocity(v, dt) / robot.positions() ...
-    scene.grasp()            # primitives after convergence (sim kinematics allowed there)
-    scene.place(); scene.pull(); scene.pour()
-    scene.success(), scene.reason()
+    scene = world.reset_task("rg01", rng, view=None, distractors=(0, 2))   # TaskScene; view "top" | "front" | None
+    scene.grasp_prompt, scene.place_prompt   # l1/l2 phrases: what to servo on in each stage (place_prompt None
+                                             # for object-gripper rows)
+    scene.mask(phrase, obs)                  # = world.mask_for (oracle perception)
+    robot = world.robot                      # SimRobot, implements langservo.robot.Robot
+    ...grasp-stage servo with robot.command_velocity(v, dt) / robot.positions() on world.observe()...
+    scene.finish(grasp_pixel=None)           # the context's primitive for the current stage:
+        # reach-and-grasp / pick-and-place / pour (stage "grasp"): scene.grasp(pixel) descend, close, lift
+        # pull-open: scene.pull(pixel) grasp the handle and pull along the joint
+    scene.view_place_target(rng)             # object-object rows: teleport (carrying the object) to a top view of l2
+    ...place-stage servo (carried features vs target features)...
+    scene.finish(place_pixel=(u, v))         # stage "place": scene.place(pixel) / scene.pour(pixel); the pixel is the
+                                             # target feature point the servo aligned the carried point with
+    scene.success() -> bool, scene.reason() -> str, scene.check() -> (bool, str)
+    # Each primitive returns PrimitiveResult(ok, reason); scene.log keeps their reasons.
+
+    # scripted stand-ins for the servo stage (ground truth; tests/demos only)
+    from langservo.sim.scripted import align_gripper, align_carried
+
+Success checks (tasks.py): reach-and-grasp: target held and lifted >= 5 cm; pick-and-place: carried
+object released, touching the container and not the table, centre inside the container's footprint;
+pull-open: joint opened >= 60% of its range (doors 0..90 deg -> >= 54 deg; drawer 0..18 cm -> >= 10.8
+cm); grasp-and-pour: >= 8 of the 16 pepper particles within the plate's radius and <= 4 cm above it.
 
 Camera (`camera.CameraConfig`): square 336 px by default, vertical fov 70 deg, principal point at
 the image centre. It is fixed to the `panda_hand` link 6.5 cm off the approach axis (hand +x) in the
@@ -36,7 +53,13 @@ axes (x right, y down, z forward). Segmentation values: objectId + ((linkIndex +
 Robot (`SimRobot`, config `SimRobotConfig`): Cartesian velocity in the camera frame (or "tool"
 frame at the gripper point) over configurable axes (default ("vx","vy","vz","wz")), or joint
 velocities of the 7 arm joints. Kinematic arm (IK + resetJointState per 1/30 s sub-step, real
-physics for everything else). Grasps: a fixed constraint made on finger contact after closing.
+physics for everything else). Grasps: after the fingers close and stall, a fixed constraint between the
+hand and the link that both fingers pinch (contact normals along the closing axis; the primitive's
+target preferred) holds the object until the gripper opens.
+
+Speed: the table top is drawn by ray casting (flat colour, exact depth/segmentation) instead of by
+TinyRenderer, and the arm links behind the camera have no visual meshes (`render_arm=False`);
+`python bench/sim.py` measures a control iteration (command + physics + render + oracle mask).
 
 Modules: `config` (SimConfig, SimRobotConfig), `camera`, `objects` (catalogue), `shapes`/`urdf`
 (URDF generation from primitives, cached), `panda`, `robot` (SimRobot), `views` (start poses),

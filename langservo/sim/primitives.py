@@ -4,9 +4,12 @@ They may use the simulator's kinematics (ray tests, link poses, joint axes): the
 brought the gripper point (or the carried object's feature point) onto the target in the image,
 and the primitive turns that image alignment into a 3-D motion:
 
-- `grasp`: cast the ray through the aligned pixel (default the gripper point (W/2, 4H/5)), find the
-  first object surface on it, go to a pre-grasp 8 cm before it along the approach axis (hand
-  orientation unchanged), descend along the approach axis, close, lift.
+- `grasp`: cast the ray through the aligned pixel (default the gripper point (W/2, 4H/5); rays
+  within 12 px are tried when it meets no object), take the hit link; the grasp point keeps the
+  hit's coordinate across the fingers and takes the link centre's along the image vertical and the
+  approach axis (at most 3.5 cm past the link's near side; fingertips >= 1 mm above what it lies
+  on for downward approaches). Go to a pre-grasp 8 cm before it along the approach axis (hand
+  orientation unchanged), descend along the approach axis, close, lift 15 cm.
 - `place`: cast the ray through the aligned pixel past the carried object onto the container, move
   the carried object over that point above the container's rim, lower it, open, retract.
 - `pull`: grasp the handle, then move the hand rigidly with the joint: along the drawer's sliding
@@ -242,9 +245,12 @@ def pour(world: "SimWorld", pixel: tuple[float, float] | None = None, tilt: floa
     if np.linalg.norm(axis) < 1e-3:
         axis = np.cross([0, 0, 1.0], hand.R[:, 2])
     axis /= np.linalg.norm(axis)
-    steps = 25
+    steps = 15
     for k in range(1, steps + 1):
         Rt = Rotation.from_rotvec(axis * tilt * k / steps).as_matrix()
-        robot.move_hand_to(Pose(Rt @ hand.R, goal + Rt @ (hand.t - goal)), duration=duration / steps)
+        # Few IK restarts: near the end of the tilt the wrist is at its limits and the bottle
+        # tilts as far as the arm allows.
+        robot.move_hand_to(Pose(Rt @ hand.R, goal + Rt @ (hand.t - goal)), duration=duration / steps,
+                           max_step=0.03, restarts=2)
     world.step_time(1.5)
     return PrimitiveResult(True, "pour: tilted the bottle over the plate")

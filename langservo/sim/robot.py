@@ -259,11 +259,13 @@ class SimRobot:
                 break
         return q, dp, dr
 
-    def move_hand_to(self, hand: Pose, duration: float = 0.0, max_step: float = 0.01) -> tuple[float, float]:
+    def move_hand_to(self, hand: Pose, duration: float = 0.0, max_step: float = 0.01,
+                     restarts: int = 8) -> tuple[float, float]:
         """Move the hand along a straight line/slerp to `hand` (sim kinematics, for primitives).
 
         Interpolates in pieces of at most `max_step` m / 5*max_step rad, stepping physics for
-        `duration` s overall (at least one physics step per piece). Returns the final (m, rad) error.
+        `duration` s overall (at least one physics step per piece); `restarts` bounds the IK
+        re-seeding per piece (see `solve_ik`). Returns the final (m, rad) error.
         """
         start = self.hand_pose()
         dist = float(np.linalg.norm(hand.t - start.t))
@@ -274,7 +276,7 @@ class SimRobot:
         for k in range(1, n + 1):
             a = k / n
             R = start.R @ Rotation.from_rotvec(rot.as_rotvec() * a).as_matrix()
-            _, dp, dr = self.solve_ik(Pose(R, start.t + a * (hand.t - start.t)), restarts=8)
+            _, dp, dr = self.solve_ik(Pose(R, start.t + a * (hand.t - start.t)), restarts=restarts)
             err = (dp, dr)
             self._world.step_time(max(duration / n, self._world.config.time_step))
         return err

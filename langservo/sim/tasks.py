@@ -29,6 +29,7 @@ import pybullet as pb
 from langservo.sim import panda, primitives
 from langservo.sim.objects import ObjectSpec, PartSpec, catalogue
 from langservo.sim.primitives import PrimitiveResult
+from langservo.sim.robot import Pose
 from langservo.sim.views import look_at_object
 from langservo.suite import TaskRow, get_task
 
@@ -106,12 +107,22 @@ class TaskScene:
         the container, as the paper's robot moves to a viewing pose after grasping."""
         if self.carried is None:
             raise RuntimeError(f"{self.task.id} has no place stage")
-        robot = self.world.robot
+        w = self.world
+        robot = w.robot
         held = robot.holding()
-        ok = look_at_object(self.world, self.target, "top", rng)
+        before = robot.hand_pose()
+        ok = look_at_object(w, self.target, "top", rng)
         if held is not None:
-            # The object follows the hand through the constraint; let it catch up after the teleport.
-            self.world.step_time(0.3)
+            # Carry the held object (and its contents) along rigidly, so the teleport does not
+            # yank it through the grasp constraint.
+            moved = robot.hand_pose().compose(before.inverse())
+            owner = next((o for o in w.objects if o.body == held[0]), None)
+            for body in [held[0]] + (owner.particles if owner else []):
+                pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=w.client)
+                new = moved.compose(Pose.from_pb(pos, orn))
+                pb.resetBasePositionAndOrientation(body, new.t.tolist(), new.quat, physicsClientId=w.client)
+                pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=w.client)
+            w.step_time(0.2)
         return ok
 
     def place(self, pixel: tuple[float, float] | None = None) -> PrimitiveResult:

@@ -102,7 +102,7 @@ class SimWorld:
         self.robot = SimRobot(self, body, self.config.robot)
         self.objects: list[SceneObject] = []
         self._proj = projection_matrix(self.camera)
-        self._rays: np.ndarray | None = None
+        self._rays: tuple[np.ndarray, np.ndarray] | None = None
         # Lit colour of the table top (TinyRenderer's ambient + diffuse for an upward face).
         self._table_rgb = np.clip(np.array(self.config.table_rgba[:3]) * 255 * 0.92, 0, 255).astype(np.uint8)
 
@@ -251,19 +251,20 @@ class SimWorld:
         if self._rays is None:
             cfg = self.camera
             f = cfg.focal_px
-            u = (np.arange(cfg.width) + 0.5 - cfg.width / 2) / f
-            v = (np.arange(cfg.height) + 0.5 - cfg.height / 2) / f
-            uu, vv = np.meshgrid(u, v)
-            self._rays = np.stack([uu, vv, np.ones_like(uu)], axis=-1).reshape(-1, 3)  # z = 1: depth = scale
-        d = self._rays @ cam.R.T  # (N, 3) world directions
+            u = ((np.arange(cfg.width) + 0.5 - cfg.width / 2) / f).astype(np.float32)
+            v = ((np.arange(cfg.height) + 0.5 - cfg.height / 2) / f).astype(np.float32)
+            self._rays = tuple(np.meshgrid(u, v))  # camera-frame ray (u, v, 1): depth = ray scale
+        uu, vv = self._rays
+        R = cam.R.astype(np.float32)
+        # Element-wise (no BLAS call: a threaded matmul on a busy machine costs more than this).
+        dz = R[2, 0] * uu + R[2, 1] * vv + R[2, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            s = -cam.t[2] / d[:, 2]
-        x = cam.t[0] + s * d[:, 0]
-        y = cam.t[1] + s * d[:, 1]
+            s = np.float32(-cam.t[2]) / dz
+        x = np.float32(cam.t[0]) + s * (R[0, 0] * uu + R[0, 1] * vv + R[0, 2])
+        y = np.float32(cam.t[1]) + s * (R[1, 0] * uu + R[1, 1] * vv + R[1, 2])
         x0, x1, y0, y1 = self._table_extent
-        hit = (d[:, 2] < 0) & (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
-        s = s.reshape(depth.shape)
-        hit = hit.reshape(depth.shape) & ((seg < 0) | (depth > s)) & (s < self.camera.far)
+        hit = (dz < 0) & (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1) & (s < self.camera.far)
+        hit &= (seg < 0) | (depth > s)
         rgb[hit] = self._table_rgb
         depth[hit] = s[hit]
         seg[hit] = self.table
