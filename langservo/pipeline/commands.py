@@ -1,0 +1,271 @@
+"""`langservo servo`, `langservo suite` and `langservo demo`.
+
+Heavy modules (torch, pybullet, matplotlib) are imported inside the handlers: the CLI imports
+every commands module to build its parser.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+DEMO_TASK = "put the lemon in the bowl"
+DEFAULT_SERVO_OUT = Path("runs") / "servo"
+
+
+# --- choosing the simulated scene for a task text ---------------------------------------------
+def _norm(text: str) -> str:
+    return " ".join(re.sub(r"[^a-z0-9 ]+", " ", text.lower()).split())
+
+
+def task_row_for(text: str, plan: Any | None = None) -> Any:
+    """The suite row whose scene fits `text`: its task text or target named exactly, else the row
+    whose prompts (and context) equal the plan's. ValueError saying what is known otherwise."""
+    from langservo.suite import load_tasks
+
+    rows = load_tasks()
+    key = _norm(text)
+    for r in rows:
+        if _norm(r.task_text) == key or _norm(r.target) == key or r.id == text.strip():
+            return r
+    if plan is not None:
+        carried = (plan.prompts.carried or "").lower()
+        target = plan.prompts.target.lower()
+        for r in rows:
+            if r.context == plan.context and r.prompt_target.lower() == target and r.prompt_carried.lower() == carried:
+                return r
+        for r in rows:
+            grasp = (r.prompt_carried or r.prompt_target).lower()
+            if r.context == plan.context and grasp == (carried or target):
+                return r
+    raise ValueError(
+        f"no simulated scene for {text!r}: the simulator builds the scenes of the suite's 46 targets; "
+        "name one of them, e.g. " + "; ".join(repr(r.task_text) for r in rows[::9])
+        + " (`langservo suite --help`, langservo/suite/paper_tasks.csv)"
+    )
+
+
+def _planner(args: argparse.Namespace) -> Any:
+    from langservo.planning import make_planner
+
+    if args.planner == "rules":
+        return make_planner("rules")
+    return make_planner("llm", model=args.llm_model, base_url=args.base_url, api_key=args.api_key,
+                        fallback=args.llm_fallback)
+
+
+# --- servo -----------------------------------------------------------------------------------
+def _stage_line(stage: Any) -> str:
+    s = stage.servo
+    if s is None:
+        servo = "not run"
+    elif s.converged:
+        servo = f"converged in {s.iterations} iterations"
+    else:
+        servo = f"servo {s.reason} after {s.iterations} iterations"
+    prim = "" if stage.primitive is None else f"; {stage.primitive.reason}"
+    constraints = " ".join(c.kind for c in stage.constraints)
+    return f"[{stage.name}] {constraints} on {', '.join(stage.prompts.values())}: {servo}{prim} ({stage.duration_s:.1f} s)"
+
+
+def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: Path | None) -> tuple[int, dict]:
+    """Plan, build the scene, servo, record; returns (exit code, JSON log)."""
+    from tqdm import tqdm
+
+    from langservo.pipeline.environment import SimTaskEnvironment, make_sim_world
+    from langservo.pipeline.frontends import PerceptionFactory, PerceptionSetupError
+    from langservo.pipeline.recording import VideoRecorder
+    from langservo.pipeline.results import write_json_atomic
+    from langservo.pipeline.runner import TaskRunConfig, run_task
+    from langservo.pipeline.video import overlay_frame
+
+    # The model first: an unreadable model folder stops here, before any scene or arm motion.
+    try:
+        factory = PerceptionFactory(args.perception, args.model, args.dtype).prepare()
+    except PerceptionSetupError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        print("stopped before the robot moved", file=sys.stderr)
+        return 2, {}
+    try:
+        planner = _planner(args)
+        try:
+            row = task_row_for(task_text)
+        except ValueError:
+            # A reworded task: plan it (text only) to find the scene with the same prompts. The
+            # attempt plans again with the first camera image, as the paper's planner does.
+            try:
+                plan_for_scene = planner.plan(task_text)
+            except Exception as exc:  # noqa: BLE001 - any planner failure: say so and stop
+                raise ValueError(f"cannot plan {task_text!r}: {exc}") from exc
+            row = task_row_for(task_text, plan_for_scene)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2, {}
+    config = TaskRunConfig()
+    world = make_sim_world(args.image_size, args.seed)
+    try:
+        env = SimTaskEnvironment.reset(world, row.id, args.seed, view=args.view)
+        recorder = VideoRecorder(video) if video is not None else None
+        bars: dict[str, Any] = {}
+
+        def on_step(ev: Any) -> None:
+            bar = bars.get(ev.stage)
+            if bar is None:
+                for other in bars.values():
+                    other.close()
+                bar = bars[ev.stage] = tqdm(total=config.servo.max_iterations, desc=ev.stage, unit="it",
+                                            leave=False, file=sys.stderr, dynamic_ncols=True)
+            norm = ev.record.error_norm
+            bar.set_postfix_str("lost" if ev.record.lost else f"|e|={norm:.2f}")
+            bar.update(1)
+            if recorder is not None:
+                recorder.add(overlay_frame(ev))
+
+        def on_stage(stage: Any) -> None:
+            if stage.name in bars:
+                bars[stage.name].close()
+            print(_stage_line(stage), flush=True)
+
+        print(f"task: {task_text!r} -> scene {row.id} ({row.target}), {env.scene.view} view, "
+              f"perception {args.perception}", flush=True)
+        result = run_task(task_text, env, factory.for_env(env), planner=planner, config=config,
+                          on_step=on_step, on_stage=on_stage)
+        for bar in bars.values():
+            bar.close()
+        facts = env.describe()
+    finally:
+        world.close()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, Any] = {"video": None, "plots": [], "log": str(out_dir / "servo.json")}
+    if recorder is not None:
+        written = recorder.write()
+        paths["video"] = None if written is None else str(written)
+    from langservo.control import plot_history
+
+    for stage in result.stages:
+        if stage.servo is not None and stage.servo.history:
+            png = out_dir / f"errors_{stage.name}.png"
+            plot_history(stage.servo.history, png, parts=stage.parts,
+                         title=f"{row.id} {stage.name}: " + " ".join(c.kind for c in stage.constraints))
+            paths["plots"].append(str(png))
+    record = {"task_text": task_text, "scene": row.id, "perception": args.perception, "seed": args.seed,
+              "image_size": args.image_size, "start": facts, **result.to_dict(), "outputs": paths}
+    write_json_atomic(out_dir / "servo.json", record)
+    verdict = "success" if result.success else "FAILED"
+    print(f"{verdict}: {result.reason}")
+    print(f"video: {paths['video'] or '(none)'}")
+    print(f"plot: {', '.join(paths['plots']) or '(none: no servo iterations)'}")
+    print(f"log: {paths['log']}")
+    return (0 if result.success else 1), record
+
+
+def _cmd_servo(args: argparse.Namespace) -> int:
+    out = Path(args.out) if args.out else DEFAULT_SERVO_OUT / time.strftime("%Y%m%d-%H%M%S")
+    video = Path(args.video) if args.video else (None if args.no_video else out / "servo.mp4")
+    code, _ = servo_once(args, args.task, out, video)
+    return code
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    args.task = args.task or DEMO_TASK
+    out = Path(args.out)
+    code, _ = servo_once(args, args.task, out, out / "demo.mp4")
+    return code
+
+
+# --- suite -----------------------------------------------------------------------------------
+def _cmd_suite(args: argparse.Namespace) -> int:
+    from langservo.pipeline.frontends import PerceptionSetupError
+    from langservo.pipeline.suite import SuiteConfig, run_suite
+
+    tasks = tuple(t for chunk in (args.tasks or []) for t in chunk.split(",") if t)
+    try:
+        config = SuiteConfig(perceptions=tuple(args.perception or ["oracle"]), tasks=tasks, attempts=args.attempts,
+                             seed=args.seed, out_dir=Path(args.out), video=args.video, image_size=args.image_size,
+                             model_dir=args.model, dtype=args.dtype, planner=args.planner)
+    except (ValueError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        summary = run_suite(config, log=lambda line: print(line, flush=True))
+    except PerceptionSetupError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        print("stopped before the robot moved", file=sys.stderr)
+        return 2
+    for mode, avg in summary["average_success"].items():
+        print(f"{mode}: average success {100 * avg:.1f}% over {summary['targets_run'][mode]} targets")
+    print(json.dumps(summary["paths"]))
+    return 0
+
+
+# --- parser ----------------------------------------------------------------------------------
+def _image_size(text: str) -> int:
+    n = int(text)
+    if n < 64 or n % 8:
+        raise argparse.ArgumentTypeError(f"--image-size must be a multiple of 8 and >= 64, got {n}")
+    return n
+
+
+def _common(p: argparse.ArgumentParser, default_perception: str | None) -> None:
+    if default_perception is not None:
+        p.add_argument("--perception", choices=("model", "oracle", "classical"), default=default_perception,
+                       help=f"saliency from CLIPU2Net, ground-truth masks, or KLT tracking (default {default_perception})")
+    p.add_argument("--model", metavar="DIR", help="CLIPU2Net checkpoint folder (default: the built-in model)")
+    p.add_argument("--dtype", choices=("bf16", "fp32"), default="bf16", help="model inference precision (default bf16)")
+    p.add_argument("--seed", type=int, default=0, help="scene and start-pose seed (default 0)")
+    p.add_argument("--image-size", type=_image_size, default=336, metavar="N", help="camera image side in px (default 336)")
+
+
+def _planner_options(p: argparse.ArgumentParser, choices: tuple[str, ...]) -> None:
+    p.add_argument("--planner", choices=choices, default="rules", help="constraint planner (default rules)")
+    g = p.add_argument_group("LLM planner (--planner llm, OpenAI-compatible)")
+    g.add_argument("--llm-model", help="model name (env LANGSERVO_LLM_MODEL; default gpt-4o)")
+    g.add_argument("--base-url", help="API base URL (env LANGSERVO_LLM_BASE_URL / OPENAI_BASE_URL)")
+    g.add_argument("--api-key", help="API key (env OPENAI_API_KEY)")
+    g.add_argument("--llm-fallback", choices=("rules",), help="use the rule planner when the LLM fails")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    s = subparsers.add_parser("servo", help="run one task in the simulator: plan, servo, finish, check",
+                              description="Plan a task from its text, servo each stage with UIBVS on the eye-in-hand "
+                                          "view, run the finishing primitives and check success. Writes a video, "
+                                          "error plots and a JSON log.")
+    s.add_argument("--task", required=True, help='the task in words, e.g. "put the lemon in the bowl"')
+    _common(s, "model")
+    _planner_options(s, ("rules", "llm"))
+    s.add_argument("--view", choices=("top", "front"), help="start view (default: random, as in the paper)")
+    s.add_argument("--video", metavar="FILE", help="video path (.mp4 or .gif; default OUT/servo.mp4)")
+    s.add_argument("--no-video", action="store_true", help="do not record a video")
+    s.add_argument("--out", metavar="DIR", help="output folder (default runs/servo/<time>)")
+    s.set_defaults(func=_cmd_servo)
+
+    d = subparsers.add_parser("demo", help="one pick-and-place task with the built-in model (exit 0 iff success)",
+                              description=f"Runs {DEMO_TASK!r} with CLIPU2Net perception and prints the outcome "
+                                          "and the paths of the video and plots.")
+    d.add_argument("--task", default=None, help=f"task text (default {DEMO_TASK!r})")
+    _common(d, "model")
+    _planner_options(d, ("rules", "llm"))
+    d.add_argument("--view", choices=("top", "front"), default="top", help="start view (default top)")
+    d.add_argument("--out", metavar="DIR", default=str(Path("runs") / "demo"), help="output folder (default runs/demo)")
+    d.set_defaults(func=_cmd_demo)
+
+    u = subparsers.add_parser("suite", help="the paper's 46-target robot-control table (resumable)",
+                              description="Three attempts per target, the paper's scoring, results appended per "
+                                          "attempt to OUT/results.json (a rerun resumes), table in OUT/suite.md/.json/.png.")
+    u.add_argument("--perception", action="append", choices=("model", "oracle", "classical"),
+                   help="perception mode; repeat for several (default oracle)")
+    u.add_argument("--tasks", action="append", metavar="IDS", help="task ids, comma separated (default all 46)")
+    u.add_argument("--attempts", type=int, default=3, help="attempts per target, 1..3 (default 3)")
+    u.add_argument("--out", metavar="DIR", default=str(Path("docs") / "results" / "runs" / "latest"),
+                   help="output folder (default docs/results/runs/latest)")
+    u.add_argument("--video", action="store_true", help="write a video per attempt under OUT/videos/")
+    _common(u, None)
+    u.add_argument("--planner", choices=("rules", "table", "llm"), default="rules",
+                   help="rules: plan from the task text (default); table: the table's constraints; "
+                        "llm: an OpenAI-compatible model configured by LANGSERVO_LLM_* / OPENAI_* variables")
+    u.set_defaults(func=_cmd_suite)

@@ -1,0 +1,93 @@
+"""Choosing and setting up a perception front-end for a run ("model", "oracle", "classical").
+
+The model is loaded once, before any scene is built, so that an unreadable model folder stops a
+run before the robot moves. Oracle and classical perception read ground-truth masks from the
+environment of the current attempt (`SimTaskEnvironment.mask`), so they are made per attempt.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from langservo.perception import ModelPerception, OraclePerception, Perception, TrackingPerception
+
+PERCEPTION_MODES: tuple[str, ...] = ("model", "oracle", "classical")
+DTYPES: tuple[str, ...] = ("bf16", "fp32")
+
+
+class PerceptionSetupError(RuntimeError):
+    """A perception front-end could not be set up (e.g. the model folder is unreadable)."""
+
+
+def load_predictor(model_dir: str | Path | None = None, dtype: str = "bf16", device: str = "cpu") -> Any:
+    """A `SegmentationPredictor` for `model_dir` (None: the built-in model).
+
+    Raises `PerceptionSetupError` with what was wrong and what to do, for a missing or unreadable
+    folder, a missing built-in model, or a checkpoint that does not load.
+    """
+    if dtype not in DTYPES:
+        raise PerceptionSetupError(f"unknown dtype {dtype!r}; expected one of {', '.join(DTYPES)}")
+    if model_dir is not None:
+        path = Path(model_dir)
+        if not path.is_dir():
+            raise PerceptionSetupError(
+                f"model folder {str(path)!r} does not exist or is not a folder; pass a CLIPU2Net checkpoint "
+                "folder (config.json + model.safetensors) with --model, or leave --model out for the built-in model"
+            )
+        if not (path / "config.json").is_file():
+            raise PerceptionSetupError(
+                f"model folder {str(path)!r} holds no config.json; it is not a CLIPU2Net checkpoint "
+                "(save one with CLIPU2Net.save_pretrained)"
+            )
+    import torch
+
+    from langservo.segmentation import SegmentationPredictor, load_model
+
+    try:
+        model = load_model(model_dir, device=device)
+    except Exception as exc:  # any failure to read weights/config/tokenizer stops the run here
+        where = "the built-in model" if model_dir is None else f"model folder {str(model_dir)!r}"
+        raise PerceptionSetupError(f"cannot load {where}: {type(exc).__name__}: {exc}") from exc
+    return SegmentationPredictor(model, device=device, dtype=torch.bfloat16 if dtype == "bf16" else None)
+
+
+@dataclass
+class PerceptionFactory:
+    """Makes the front-end of `mode` for each attempt's environment.
+
+    Call `prepare()` once before the first scene (loads the model for "model").
+    """
+
+    mode: str
+    model_dir: str | Path | None = None
+    dtype: str = "bf16"
+    device: str = "cpu"
+    predictor: Any = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.mode not in PERCEPTION_MODES:
+            raise PerceptionSetupError(
+                f"unknown perception {self.mode!r}; expected one of {', '.join(PERCEPTION_MODES)}"
+            )
+
+    def prepare(self) -> "PerceptionFactory":
+        if self.mode == "model" and self.predictor is None:
+            self.predictor = load_predictor(self.model_dir, self.dtype, self.device)
+        return self
+
+    def for_env(self, env: Any) -> Perception:
+        """Perception for one attempt in `env` (oracle/classical need `env.mask(phrase)`)."""
+        if self.mode == "model":
+            self.prepare()
+            return ModelPerception(self.predictor)
+        mask = getattr(env, "mask", None)
+        if mask is None:
+            raise PerceptionSetupError(
+                f"{self.mode} perception needs ground-truth masks (env.mask(phrase)); "
+                f"{type(env).__name__} has none - use --perception model with a real arm"
+            )
+        if self.mode == "oracle":
+            return OraclePerception(mask)
+        return TrackingPerception(mask)

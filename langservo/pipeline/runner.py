@@ -1,0 +1,417 @@
+"""From a task in words to a finished task: plan, servo each stage, run its primitive, check.
+
+    from langservo.pipeline import run_task, TaskRunConfig, SimTaskEnvironment
+    result = run_task("put the lemon in the bowl", env, perception)   # rule planner by default
+    result.success, result.reason, [s.name for s in result.stages], result.history
+
+Stages (paper, "Attention Interaction"):
+1. grasp: object-gripper interaction on the object to pick up (l1 when something is carried,
+   else the target l2) with `plan.grasp_constraints`; UIBVS until the error is within tolerance;
+   then the finishing primitive (grasp and lift, or pull for pull-open).
+2. place / pour (object-object tasks only): move to the viewing pose, then object-object
+   interaction with `plan.place_constraints`, the carried object's features computed once and
+   the target's every frame; UIBVS; then the place or pour primitive.
+Finally the environment's success check.
+
+Every failure (planner error, lost target, divergence, timeout, grasp slip, an exception inside
+the attempt) ends the attempt with a reason in `TaskResult.reason`; `run_task` never raises for
+them. The servo stage sees only camera images and the robot; ground truth stays in the primitives
+and the success check of the environment.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from langservo.control import ServoResult, StepRecord, UIBVS, UIBVSConfig
+from langservo.control.config import AdaptiveGain
+from langservo.geometry import (
+    FeatureConfig,
+    ObjectGripperInteraction,
+    ObjectObjectInteraction,
+    SaliencyFeatures,
+    StackedError,
+    error_layout,
+    project_onto_line,
+    tolerances_for,
+)
+from langservo.geometry.spec import ConstraintSpec
+from langservo.perception import Perception
+from langservo.pipeline.axes import POINT_AXES, ROTATION_AXIS, AxisSubsetRobot, stage_axes
+from langservo.pipeline.environment import PrimitiveOutcome, TaskEnvironment
+from langservo.planning import Plan
+
+# The paper's Panda set-up servoes at about 10 Hz; these are the controller settings tuned for it
+# (Cartesian camera-frame velocities): a gain of 1.5 /s (15% of the error per 0.1 s step) rising to
+# 3 /s near the goal, exploration moves of 1 cm / 0.06 rad that give well-conditioned Jacobians at
+# 20-35 cm from the table, and a 25 s budget per stage.
+PANDA_SERVO = UIBVSConfig(
+    dt=0.1,
+    gain=1.5,
+    adaptive_gain=AdaptiveGain(gain_zero=3.0, gain_inf=1.5, slope_zero=0.3),
+    max_iterations=250,
+    settle_steps=2,
+    divergence_steps=15,
+    max_lost_frames=8,
+    max_reestimations=2,
+)
+
+
+@dataclass(frozen=True)
+class TaskRunConfig:
+    """How `run_task` servoes and when a stage counts as converged.
+
+    Tolerances are given at `reference_width` (the paper's 336 px camera) and scaled with the image
+    width, so a small test camera gets proportionally smaller pixel thresholds (at least 1 px).
+    Linear settings are in m (per step / per exploration move), angular ones in rad.
+    """
+
+    servo: UIBVSConfig = PANDA_SERVO
+    tolerance_px: float = 3.0
+    tolerance_sine: float = 0.02
+    reference_width: int = 336
+    explore_linear: float = 0.01
+    explore_angular: float = 0.06
+    max_step_linear: float = 0.012
+    max_step_angular: float = 0.08
+    point_axes: tuple[str, ...] = POINT_AXES
+    rotation_axis: str = ROTATION_AXIS
+    features: FeatureConfig = FeatureConfig()
+    check_holding: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("tolerance_px", "tolerance_sine", "explore_linear", "explore_angular", "max_step_linear",
+                     "max_step_angular"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"TaskRunConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.reference_width < 1:
+            raise ValueError("reference_width must be >= 1")
+
+    def pixel_tolerance(self, width: int) -> float:
+        return max(1.0, self.tolerance_px * width / self.reference_width)
+
+    def servo_for(self, axes: Sequence[str], control_space: str) -> UIBVSConfig:
+        """The UIBVS settings for one stage's axes (per-axis exploration and step sizes)."""
+        if control_space != "cartesian":
+            return self.servo
+        explore = [self.explore_angular if a.startswith("w") else self.explore_linear for a in axes]
+        step = [self.max_step_angular if a.startswith("w") else self.max_step_linear for a in axes]
+        return dataclasses.replace(self.servo, explore_step=explore, max_step=step)
+
+
+@dataclass
+class StepEvent:
+    """What one control iteration saw, for videos and progress bars.
+
+    `maps`: saliency (H, W) float32 per feature source ("target", "carried") of this frame;
+    `features`: the interaction's features by source; `error`: the stacked error (None when lost).
+    """
+
+    stage: str
+    record: StepRecord
+    image: np.ndarray
+    maps: dict[str, np.ndarray]
+    features: dict[str, SaliencyFeatures]
+    error: StackedError | None
+    constraints: list[ConstraintSpec]
+
+
+OnStep = Callable[[StepEvent], None]
+
+
+@dataclass
+class StageResult:
+    """One servo stage and the primitive that finished it (None where the stage did not get there)."""
+
+    name: str
+    prompts: dict[str, str]
+    constraints: list[ConstraintSpec]
+    axes: tuple[str, ...]
+    tolerance: np.ndarray
+    servo: ServoResult | None = None
+    primitive: PrimitiveOutcome | None = None
+    pixel: tuple[float, float] | None = None
+    duration_s: float = 0.0
+
+    @property
+    def parts(self) -> list[tuple[ConstraintSpec, slice]]:
+        return error_layout(self.constraints)[0]
+
+    @property
+    def iterations(self) -> int:
+        return self.servo.iterations if self.servo is not None else 0
+
+    def to_dict(self) -> dict[str, Any]:
+        s = self.servo
+        return {
+            "name": self.name,
+            "prompts": self.prompts,
+            "constraints": [c.kind for c in self.constraints],
+            "axes": list(self.axes),
+            "tolerance": self.tolerance.tolist(),
+            "servo": None if s is None else {
+                "converged": bool(s.converged),
+                "reason": str(s.reason),
+                "iterations": int(s.iterations),
+                "exploration_moves": int(s.exploration_moves),
+                "reestimations": int(s.reestimations),
+                "final_error": None if s.final_error is None else [float(x) for x in s.final_error],
+                "error_norms": [None if not np.isfinite(n) else round(float(n), 4) for n in s.error_norms],
+                "jacobian_cond": [None if not np.isfinite(r.jacobian_cond) else round(float(r.jacobian_cond), 2)
+                                  for r in s.history],
+            },
+            "primitive": None if self.primitive is None else self.primitive.to_dict(),
+            "pixel": None if self.pixel is None else [round(float(x), 2) for x in self.pixel],
+            "duration_s": round(self.duration_s, 3),
+        }
+
+
+@dataclass
+class TaskResult:
+    """Outcome of one task attempt."""
+
+    success: bool
+    reason: str
+    plan: Plan | None
+    stages: list[StageResult] = field(default_factory=list)
+    duration_s: float = 0.0
+    failed_stage: str | None = None  # "plan", "grasp", "place", "pour", "check"; None on success
+    traceback: str | None = None
+
+    @property
+    def history(self) -> list[StepRecord]:
+        """All servo iterations of all stages, in order."""
+        return [r for s in self.stages if s.servo is not None for r in s.servo.history]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "success": bool(self.success),
+            "reason": self.reason,
+            "failed_stage": self.failed_stage,
+            "plan": None if self.plan is None else self.plan.to_dict(),
+            "stages": [s.to_dict() for s in self.stages],
+            "iterations": {s.name: s.iterations for s in self.stages},
+            "duration_s": round(self.duration_s, 3),
+            "traceback": self.traceback,
+        }
+
+
+class _AttemptFailed(Exception):
+    """Ends an attempt with a reason (internal control flow of `run_task`)."""
+
+    def __init__(self, stage: str, reason: str) -> None:
+        super().__init__(reason)
+        self.stage = stage
+        self.reason = reason
+
+
+def _grasp_prompt(plan: Plan) -> str:
+    return plan.prompts.carried or plan.prompts.target
+
+
+def _on_segment(point: np.ndarray, f: SaliencyFeatures) -> np.ndarray:
+    """`point` projected onto the line of `f`, kept between its endpoints (on the region)."""
+    foot = project_onto_line(point, f.line)
+    a, b = f.endpoints
+    d = b - a
+    n2 = float(d @ d)
+    if n2 < 1e-9:
+        return np.asarray(f.point, dtype=float)
+    t = float(np.clip((foot - a) @ d / n2, 0.0, 1.0))
+    return a + t * d
+
+
+def aligned_pixel(specs: Sequence[ConstraintSpec], source: SaliencyFeatures | None,
+                  target: SaliencyFeatures | None) -> tuple[float, float] | None:
+    """Where the servo aligned things, for the primitive's ray: the source point (gripper f1 or the
+    carried object's centroid) when a p2p constraint holds it on the target; with line constraints
+    only, that point's foot on the target's line segment. None when features are missing."""
+    if source is None or source.lost:
+        return None
+    point = np.asarray(source.point, dtype=float)
+    if any(s.kind == "p2p" for s in specs) or target is None or target.lost:
+        return float(point[0]), float(point[1])
+    p = _on_segment(point, target)
+    return float(p[0]), float(p[1])
+
+
+class _Stage:
+    """One servo stage: perception -> interaction errors -> UIBVS, with the frame state for on_step."""
+
+    def __init__(self, name: str, env: TaskEnvironment, perception: Perception,
+                 interaction: ObjectGripperInteraction | ObjectObjectInteraction, prompts: dict[str, str],
+                 on_step: OnStep | None) -> None:
+        self.name, self.env, self.perception, self.interaction = name, env, perception, interaction
+        self.prompts = prompts  # source -> phrase ("target", and "carried" in object-object)
+        self.on_step = on_step
+        self.last_image: np.ndarray | None = None
+        self.last_maps: dict[str, np.ndarray] = {}
+        self.last_error: StackedError | None = None
+
+    def measure(self) -> np.ndarray | None:
+        image = self.env.camera_image()
+        inter = self.interaction
+        need_carried = isinstance(inter, ObjectObjectInteraction) and inter.carried is None
+        sources = ["target"] + (["carried"] if need_carried else [])
+        maps = self.perception.saliency(image, [self.prompts[s] for s in sources])
+        self.last_image = image
+        self.last_maps = {s: maps[k] for k, s in enumerate(sources)}
+        if isinstance(inter, ObjectObjectInteraction):
+            err = inter.errors(self.last_maps["target"], self.last_maps.get("carried"))
+        else:
+            err = inter.errors(self.last_maps["target"])
+        self.last_error = err
+        return None if err is None else err.vector
+
+    def step(self, record: StepRecord) -> None:
+        if self.on_step is None or self.last_image is None:
+            return
+        self.on_step(StepEvent(self.name, record, self.last_image, dict(self.last_maps),
+                               dict(self.interaction.features), self.last_error,
+                               list(self.interaction.specs)))
+
+
+def _servo(stage: _Stage, robot: Any, axes: tuple[str, ...], config: TaskRunConfig,
+           tolerance: np.ndarray) -> ServoResult:
+    view = AxisSubsetRobot(robot, axes) if robot.control_space == "cartesian" else robot
+    controller = UIBVS(config.servo_for(axes, robot.control_space))
+    return controller.run(view, stage.measure, tolerance, on_step=stage.step)
+
+
+def _image_size(image: np.ndarray) -> tuple[int, int]:
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(f"camera images must be (H, W, 3) RGB, got shape {image.shape}")
+    return int(image.shape[1]), int(image.shape[0])
+
+
+def run_task(
+    task: str | Plan,
+    env: TaskEnvironment,
+    perception: Perception,
+    planner: Any = None,
+    config: TaskRunConfig = TaskRunConfig(),
+    on_step: OnStep | None = None,
+    on_stage: Callable[[StageResult], None] | None = None,
+) -> TaskResult:
+    """Run one task attempt in `env` and return what happened (never raises for a failed attempt).
+
+    Args:
+        task: the task in words (planned with `planner`, the rule planner by default, from the text and
+            the first camera image), or a ready `Plan`.
+        env: the world (`TaskEnvironment`): robot, primitives, success check.
+        perception: saliency maps from images and prompts (model, oracle or classical).
+        planner: anything with `plan(text, image) -> Plan`; None = `RulePlanner()`.
+        config: servo settings and tolerances.
+        on_step: called with a `StepEvent` every control iteration (videos, progress bars).
+        on_stage: called with each `StageResult` when the stage ends (one line per stage in the CLI).
+    """
+    t0 = time.perf_counter()
+    stages: list[StageResult] = []
+    plan: Plan | None = task if isinstance(task, Plan) else None
+    current = "plan"
+    try:
+        image = env.camera_image()
+        size = _image_size(image)
+        if plan is None:
+            current = "plan"
+            try:
+                if planner is None:
+                    from langservo.planning import RulePlanner
+
+                    planner = RulePlanner()
+                plan = planner.plan(str(task), image)
+            except Exception as exc:
+                raise _AttemptFailed("plan", f"planner error: {type(exc).__name__}: {exc}") from exc
+        tol_px = config.pixel_tolerance(size[0])
+        robot = env.robot
+
+        # --- stage 1: the gripper onto the object to pick up / the handle ----------------------
+        current = "grasp"
+        grasp_prompt = _grasp_prompt(plan)
+        inter = ObjectGripperInteraction(plan.grasp_constraints, size, features=config.features)
+        axes = stage_axes(plan.grasp_constraints, robot, config.point_axes, config.rotation_axis)
+        tol = tolerances_for(plan.grasp_constraints, px=tol_px, sine=config.tolerance_sine)
+        stage = StageResult("grasp", {"target": grasp_prompt}, list(plan.grasp_constraints), axes, tol)
+        stages.append(stage)
+        _run_stage(stage, env, perception, inter, on_step, config, on_stage,
+                   primitive=env.pull if plan.context == "pull-open" else env.grasp,
+                   source=lambda: inter.gripper, target=lambda: inter.target)
+        if plan.interaction != "object-object":
+            return _finish(plan, stages, env, t0)
+        if config.check_holding and not env.holding():
+            raise _AttemptFailed("grasp", "grasp slip: nothing is held after the grasp")
+
+        # --- stage 2: the carried object onto the target -------------------------------------
+        name = "pour" if plan.context == "grasp-and-pour" else "place"
+        current = name
+        moved = env.view_place_target()
+        if not moved.ok:
+            raise _AttemptFailed(name, f"{name} stage: {moved.reason}")
+        image = env.camera_image()
+        size = _image_size(image)
+        inter2 = ObjectObjectInteraction(plan.place_constraints, size, features=config.features)
+        axes = stage_axes(plan.place_constraints, robot, config.point_axes, config.rotation_axis)
+        tol = tolerances_for(plan.place_constraints, px=config.pixel_tolerance(size[0]), sine=config.tolerance_sine)
+        prompts = {"target": plan.prompts.target, "carried": plan.prompts.carried or ""}
+        stage2 = StageResult(name, prompts, list(plan.place_constraints), axes, tol)
+        stages.append(stage2)
+
+        def before_primitive() -> None:
+            if config.check_holding and not env.holding():
+                raise _AttemptFailed(name, f"grasp slip: the carried object was lost during the {name} stage")
+
+        _run_stage(stage2, env, perception, inter2, on_step, config, on_stage,
+                   primitive=env.pour if name == "pour" else env.place,
+                   source=lambda: inter2.carried, target=lambda: inter2.target, before_primitive=before_primitive)
+        return _finish(plan, stages, env, t0)
+    except _AttemptFailed as failed:
+        return TaskResult(False, failed.reason, plan, stages, time.perf_counter() - t0, failed.stage)
+    except Exception as exc:  # anything inside an attempt is recorded, never raised to the suite
+        return TaskResult(False, f"error in the {current} stage: {type(exc).__name__}: {exc}", plan, stages,
+                          time.perf_counter() - t0, current, traceback.format_exc())
+    finally:
+        try:
+            env.robot.stop()
+        except Exception:  # noqa: BLE001 - a failing stop must not hide the attempt's result
+            pass
+
+
+def _run_stage(stage: StageResult, env: TaskEnvironment, perception: Perception,
+               inter: ObjectGripperInteraction | ObjectObjectInteraction, on_step: OnStep | None,
+               config: TaskRunConfig, on_stage: Callable[[StageResult], None] | None,
+               primitive: Callable[[tuple[float, float] | None], PrimitiveOutcome],
+               source: Callable[[], SaliencyFeatures | None], target: Callable[[], SaliencyFeatures | None],
+               before_primitive: Callable[[], None] | None = None) -> None:
+    """Servo one stage and run its primitive; raises `_AttemptFailed` when either fails."""
+    t0 = time.perf_counter()
+    # A new stage starts from a new view: trackers re-annotate, as a user of the classical
+    # interface would mark the new target.
+    perception.reset()
+    runner = _Stage(stage.name, env, perception, inter, stage.prompts, on_step)
+    try:
+        stage.servo = _servo(runner, env.robot, stage.axes, config, stage.tolerance)
+        if not stage.servo.converged:
+            raise _AttemptFailed(stage.name, f"{stage.name} stage: servo {stage.servo.reason} after "
+                                             f"{stage.servo.iterations} iterations")
+        if before_primitive is not None:
+            before_primitive()
+        stage.pixel = aligned_pixel(stage.constraints, source(), target())
+        stage.primitive = primitive(stage.pixel)
+        if not stage.primitive.ok:
+            raise _AttemptFailed(stage.name, f"{stage.name} stage: {stage.primitive.reason}")
+    finally:
+        stage.duration_s = time.perf_counter() - t0
+        if on_stage is not None:
+            on_stage(stage)
+
+
+def _finish(plan: Plan, stages: list[StageResult], env: TaskEnvironment, t0: float) -> TaskResult:
+    ok, why = env.check()
+    return TaskResult(bool(ok), why, plan, stages, time.perf_counter() - t0, None if ok else "check")

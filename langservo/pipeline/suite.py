@@ -1,0 +1,186 @@
+"""The suite runner: the paper's 46 targets, three attempts each, scored like the paper.
+
+    from langservo.pipeline.suite import SuiteConfig, run_suite
+    summary = run_suite(SuiteConfig(perceptions=("oracle",), out_dir=Path("out")))
+
+Each finished attempt is appended atomically to `out_dir/results.json` (`AttemptLog`), so an
+interrupted run resumes where it stopped: a target gets attempts until its first success or three
+failures (`scoring.attempts_needed`). Attempt k of a target always starts from the same scene
+(seed derived from the run seed, the task and k), so reruns are comparable. After every target
+the table is rewritten (`report.write_report`: `suite.md`, `suite.json`, `suite.png`).
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from langservo.pipeline.environment import SimTaskEnvironment, environment_facts, make_sim_world
+from langservo.pipeline.frontends import PERCEPTION_MODES, PerceptionFactory
+from langservo.pipeline.report import write_report
+from langservo.pipeline.results import AttemptLog
+from langservo.pipeline.runner import TaskResult, TaskRunConfig, run_task
+from langservo.pipeline.scoring import attempts_needed
+from langservo.suite import TaskRow, get_task, load_tasks
+
+PLANNERS: tuple[str, ...] = ("rules", "table", "llm")
+
+
+@dataclass(frozen=True)
+class SuiteConfig:
+    """What to run. `planner`: "rules" (the offline rule planner from the task text, the default),
+    "table" (the task table's ground-truth constraints) or "llm" (an OpenAI-compatible model)."""
+
+    perceptions: tuple[str, ...] = ("oracle",)
+    tasks: tuple[str, ...] = ()  # ids; empty = all 46
+    attempts: int = 3
+    seed: int = 0
+    out_dir: Path = Path("docs/results/runs")
+    video: bool = False
+    image_size: int = 336
+    model_dir: str | None = None
+    dtype: str = "bf16"
+    planner: str = "rules"
+    run: TaskRunConfig = field(default_factory=TaskRunConfig)
+
+    def __post_init__(self) -> None:
+        bad = [p for p in self.perceptions if p not in PERCEPTION_MODES]
+        if bad or not self.perceptions:
+            raise ValueError(f"perception modes must be among {', '.join(PERCEPTION_MODES)}, got {list(self.perceptions)}")
+        if not 1 <= self.attempts <= 3:
+            raise ValueError(f"attempts must be 1..3 (the paper's scoring counts three), got {self.attempts}")
+        if self.planner not in PLANNERS:
+            raise ValueError(f"planner must be one of {', '.join(PLANNERS)}, got {self.planner!r}")
+        for tid in self.tasks:
+            get_task(tid)  # a clear error listing the valid ids
+
+    def rows(self) -> list[TaskRow]:
+        return [get_task(t) for t in self.tasks] if self.tasks else list(load_tasks())
+
+
+def attempt_seed(seed: int, task_id: str, attempt: int) -> int:
+    """Deterministic scene seed of one attempt (independent of which other tasks are run)."""
+    return (seed * 1_000_003 + zlib.crc32(task_id.encode()) * 7 + attempt) % (2**32)
+
+
+def attempt_record(row: TaskRow, mode: str, attempt: int, seed: int, result: TaskResult,
+                   facts: dict[str, Any], planner: str, video: str | None) -> dict[str, Any]:
+    """The JSON record of one attempt (what `results.json` holds)."""
+    from langservo.planning import plan_matches
+
+    plan_ok = None if result.plan is None else bool(plan_matches(result.plan, row))
+    return {
+        "task": row.id,
+        "perception": mode,
+        "attempt": attempt,
+        "success": bool(result.success),
+        "reason": result.reason,
+        "failed_stage": result.failed_stage,
+        "seed": seed,
+        "planner": planner,
+        "plan_matches_table": plan_ok,
+        "plan": None if result.plan is None else result.plan.to_dict(),
+        "start": facts,
+        "iterations": {s.name: s.iterations for s in result.stages},
+        "final_errors": {s.name: (None if s.servo is None or s.servo.final_error is None
+                                  else [round(float(x), 4) for x in s.servo.final_error]) for s in result.stages},
+        "stages": [s.to_dict() for s in result.stages],
+        "duration_s": round(result.duration_s, 2),
+        "video": video,
+        "traceback": result.traceback,
+    }
+
+
+def _planner_for(name: str, row: TaskRow) -> Any:
+    from langservo.planning import Plan, make_planner
+
+    if name == "table":
+        return Plan.from_task_row(row)
+    return make_planner(name)
+
+
+def planner_row_accuracy() -> dict[int, float]:
+    """The rule planner's constraint accuracy per paper table row (planning.plan_eval)."""
+    from langservo.planning import RulePlanner, plan_eval
+
+    report = plan_eval(RulePlanner())
+    out: dict[int, float] = {}
+    for rs in getattr(report, "rows", []):
+        out[int(rs.table_row)] = float(rs.accuracy)
+    return out
+
+
+def run_suite(config: SuiteConfig, log: Callable[[str], None] = print,
+              world: Any = None) -> dict[str, Any]:
+    """Run every missing attempt of `config`, appending to `out_dir/results.json`; returns the
+    report paths and per-mode averages. Attempts that fail are recorded, never raised."""
+    from langservo.pipeline.recording import VideoRecorder
+    from langservo.pipeline.video import overlay_frame
+
+    out = Path(config.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    attempts_log = AttemptLog(out / "results.json")
+    factories = {m: PerceptionFactory(m, config.model_dir, config.dtype).prepare() for m in config.perceptions}
+    own_world = world is None
+    world = world or make_sim_world(config.image_size, config.seed)
+    try:
+        acc = planner_row_accuracy()
+        for row in config.rows():
+            for mode in config.perceptions:
+                done = attempts_log.successes(row.id, mode)
+                todo = attempts_needed(done, config.attempts)
+                for attempt in range(len(done) + 1, len(done) + todo + 1):  # 1-based, as the paper counts
+                    seed = attempt_seed(config.seed, row.id, attempt)
+                    env = SimTaskEnvironment.reset(world, row.id, seed)
+                    facts = environment_facts(env)
+                    recorder = None
+                    on_step = None
+                    if config.video:
+                        recorder = VideoRecorder(out / "videos" / mode / f"{row.id}_{attempt}.mp4")
+                        on_step = lambda ev, rec=recorder: rec.add(overlay_frame(ev))  # noqa: E731
+                    plan_or_text = _planner_for(config.planner, row)
+                    task: Any = plan_or_text if config.planner == "table" else row.task_text
+                    planner = None if config.planner == "table" else plan_or_text
+                    t0 = time.perf_counter()
+                    result = run_task(task, env, factories[mode].for_env(env), planner=planner,
+                                      config=config.run, on_step=on_step)
+                    video = None
+                    if recorder is not None:
+                        written = recorder.write()
+                        video = None if written is None else str(written)
+                    attempts_log.append(attempt_record(row, mode, attempt, seed, result, facts, config.planner, video))
+                    log(f"{row.id:5s} {mode:9s} attempt {attempt}: {'success' if result.success else 'FAIL'} "
+                        f"- {result.reason} ({time.perf_counter() - t0:.1f} s, "
+                        f"{', '.join(f'{s.name} {s.iterations} it' for s in result.stages)})")
+                    if result.success:
+                        break
+            write_report(attempts_log, out, planner_row_acc=acc, meta=_meta(config))
+        paths = write_report(attempts_log, out, planner_row_acc=acc, meta=_meta(config))
+    finally:
+        if own_world:
+            world.close()
+    from langservo.pipeline.report import summarize
+
+    summary = summarize(attempts_log, planner_row_acc=acc, meta=_meta(config))
+    return {"paths": {k: str(v) for k, v in paths.items()},
+            "average_success": {m: d["average_success"] for m, d in summary["modes"].items()},
+            "targets_run": {m: d["targets_run"] for m, d in summary["modes"].items()}}
+
+
+def _meta(config: SuiteConfig) -> dict[str, Any]:
+    import subprocess
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                timeout=5, cwd=Path(__file__).resolve().parent).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {"image_size": config.image_size, "attempts": config.attempts, "seed": config.seed,
+            "planner": config.planner, "model_dir": config.model_dir, "dtype": config.dtype,
+            "commit": commit, "numpy": np.__version__}
