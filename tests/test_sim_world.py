@@ -90,8 +90,8 @@ def test_part_masks_are_subsets_of_object(world):
 
 def test_random_scene(world):
     rng = np.random.default_rng(3)
-    objs = world.reset_random_scene(rng, n_objects=(2, 3))
-    assert 1 <= len(objs) <= 3
+    objs = world.reset_random_scene(rng, n_objects=(2, 3), closet_prob=0.0)
+    assert 1 <= len(objs) <= 3 and all(o.name != "closet" for o in objs)
     obs = world.observe()
     refs = world.referents(obs)
     assert refs, "the camera looks at one of the objects, so something is visible"
@@ -108,3 +108,11 @@ def test_catalogue_covers_task_table():
         for p in (row.prompt_carried, row.prompt_target):
             if p:
                 assert p in phrases, f"{row.id}: {p!r} has no catalogue object"
+
+
+def test_random_scene_with_closet_parts(world):
+    rng = np.random.default_rng(4)
+    objs = world.reset_random_scene(rng, n_objects=(1, 1), closet_prob=1.0)
+    assert objs[0].name == "closet" and len(objs) <= 2
+    seen = {r.name for r in world.referents(world.observe())}
+    assert "closet" in seen or seen & {p.name for p in objs[0].spec.parts}
