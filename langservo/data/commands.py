@@ -1,0 +1,55 @@
+"""``langservo datagen``: render the simulated referring dataset."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "datagen", help="render a simulated referring-segmentation dataset (shards + index.json)",
+        description="Random simulator scenes with ground-truth masks of objects and parts, phrases from the "
+                    "catalogue, negatives; split train/val/test by scene. Re-running resumes.")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--n", type=int, default=3000, help="number of images (one per scene)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--image-size", type=int, default=160, help="square image side in px")
+    p.add_argument("--shard-size", type=int, default=100, help="images per shard")
+    p.add_argument("--fractions", default="0.8,0.1,0.1", help="train,val,test shares of the scenes")
+    p.add_argument("--task-fraction", type=float, default=0.4, help="share of scenes laid out as suite tasks")
+    p.add_argument("--workers", type=int, default=1, help="rendering processes")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(func=_datagen)
+
+
+def _datagen(args: argparse.Namespace) -> int:
+    from langservo.data.simulated import DatagenConfig, generate
+
+    try:
+        fractions = tuple(float(x) for x in args.fractions.split(","))
+        cfg = DatagenConfig(n=args.n, seed=args.seed, image_size=args.image_size, shard_size=args.shard_size,
+                            fractions=fractions, task_fraction=args.task_fraction)  # type: ignore[arg-type]
+    except ValueError as exc:
+        print(f"datagen: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.time()
+    try:
+        index = generate(args.out, cfg, workers=args.workers, progress=not args.no_progress)
+    except ValueError as exc:
+        print(f"datagen: {exc}", file=sys.stderr)
+        return 2
+    dt = time.time() - t0
+    summary = {"out": args.out, "seconds": round(dt, 2),
+               "splits": {k: {"images": v["images"], **v["referents"]} for k, v in index["splits"].items()},
+               "vocabulary": len(index["vocabulary"])}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for k, v in summary["splits"].items():
+            print(f"{k:5s}: {v['images']} images, {v.get('object', 0)} object and {v.get('part', 0)} part referents")
+        print(f"written to {args.out} in {dt:.1f} s")
+    return 0

@@ -1,0 +1,118 @@
+"""From a raw :class:`ReferringSample` to model tensors: resize, augment, CLIP-normalise.
+
+Horizontal flips mirror the scene, so "the left handle" becomes the right one: a flipped sample's phrase
+has its left/right words swapped (``swap_left_right``) instead of being skipped, which keeps the
+augmentation for those phrases and teaches the model what the words mean.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from langservo.data.sample import ReferringSample
+
+CLIP_MEAN: tuple[float, float, float] = (0.48145466, 0.4578275, 0.40821073)
+CLIP_STD: tuple[float, float, float] = (0.26862954, 0.26130258, 0.27577711)
+
+_LR = {"left": "right", "right": "left", "leftmost": "rightmost", "rightmost": "leftmost",
+       "lefthand": "righthand", "righthand": "lefthand"}
+_LR_RE = re.compile(r"\b(" + "|".join(_LR) + r")\b", re.IGNORECASE)
+
+
+def swap_left_right(phrase: str) -> str:
+    """Swap the words left/right (and leftmost/rightmost) keeping their capitalisation."""
+
+    def repl(m: re.Match[str]) -> str:
+        word = m.group(0)
+        out = _LR[word.lower()]
+        return out.capitalize() if word[0].isupper() else out
+
+    return _LR_RE.sub(repl, phrase)
+
+
+def normalize_image(image: np.ndarray, mean: tuple[float, float, float] = CLIP_MEAN,
+                    std: tuple[float, float, float] = CLIP_STD) -> torch.Tensor:
+    """(H, W, 3) uint8 -> (3, H, W) float32, normalised with ``mean``/``std`` (CLIP's by default)."""
+    x = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1).float().div_(255.0)
+    mean = torch.tensor(mean).view(3, 1, 1)
+    std = torch.tensor(std).view(3, 1, 1)
+    return (x - mean) / std
+
+
+def resize_pair(image: np.ndarray, mask: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Resize image (area/linear) and mask to (size, size); the mask keeps soft edges as float32 in [0, 1].
+
+    A soft mask (fraction of each output pixel covered) is the exact target after downsampling, and the
+    loss takes it as is; evaluation never goes through this path (it scores at the original size).
+    """
+    h, w = mask.shape
+    if (h, w) == (size, size):
+        return image, mask.astype(np.float32)
+    interp = cv2.INTER_AREA if size < min(h, w) else cv2.INTER_LINEAR
+    img = cv2.resize(image, (size, size), interpolation=interp)
+    m = cv2.resize(mask.astype(np.float32), (size, size), interpolation=interp)
+    return img, np.clip(m, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class TransformConfig:
+    """Input pipeline settings.
+
+    image_size: model input side (px). flip_prob: horizontal flip probability (training only).
+    jitter: max relative brightness/contrast change (training only; 0 disables).
+    """
+
+    image_size: int = 336
+    flip_prob: float = 0.5
+    jitter: float = 0.2
+    mean: tuple[float, float, float] = CLIP_MEAN
+    std: tuple[float, float, float] = CLIP_STD
+
+
+class ReferringTransform:
+    """Callable ``(sample, rng) -> dict(pixel_values (3,S,S), mask (1,S,S), phrase, negative)``.
+
+    ``rng=None`` means no augmentation (evaluation / validation).
+    """
+
+    def __init__(self, config: TransformConfig) -> None:
+        if config.image_size < 16:
+            raise ValueError(f"image_size must be >= 16, got {config.image_size}")
+        self.config = config
+
+    def __call__(self, sample: ReferringSample, rng: np.random.Generator | None = None) -> dict:
+        image, mask = resize_pair(sample.image, sample.mask, self.config.image_size)
+        phrase = sample.phrase
+        if rng is not None:
+            if rng.random() < self.config.flip_prob:
+                image = image[:, ::-1]
+                mask = mask[:, ::-1]
+                phrase = swap_left_right(phrase)
+            if self.config.jitter > 0:
+                j = self.config.jitter
+                gain = 1.0 + rng.uniform(-j, j)
+                bias = rng.uniform(-j, j) * 64.0
+                image = np.clip(image.astype(np.float32) * gain + bias, 0, 255).astype(np.uint8)
+        return {
+            "pixel_values": normalize_image(image, self.config.mean, self.config.std),
+            "mask": torch.from_numpy(np.ascontiguousarray(mask, dtype=np.float32))[None],
+            "phrase": phrase,
+            "negative": bool(sample.negative),
+        }
+
+
+def collate(items: list[dict]) -> dict:
+    """Stack a list of transformed samples: pixel_values (B,3,S,S), mask (B,1,S,S), phrase list[str]."""
+    if not items:
+        raise ValueError("cannot collate an empty batch")
+    return {
+        "pixel_values": torch.stack([it["pixel_values"] for it in items]),
+        "mask": torch.stack([it["mask"] for it in items]),
+        "phrase": [it["phrase"] for it in items],
+        "negative": torch.tensor([it["negative"] for it in items]),
+    }

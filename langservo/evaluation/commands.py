@@ -1,0 +1,74 @@
+"""``langservo eval``: score a CLIPU2Net on a dataset with the paper's protocol and table layout."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+DATASETS = ("phrasecut", "umd", "dis5k", "sim")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "eval", help="evaluate a CLIPU2Net on PhraseCut, UMD+GT, DIS5K or the simulated dataset",
+        description="Prints the paper's table for the dataset (PhraseCut/sim: mIoU, cIoU; UMD+GT: MAE, S, wF, "
+                    "maxF; DIS5K: maxF, wF, MAE, S, maxE, HCE) and writes the metrics as JSON.")
+    p.add_argument("--model", default=None, help="checkpoint folder (default: the built-in model)")
+    p.add_argument("--dataset", required=True, choices=DATASETS)
+    p.add_argument("--root", required=True, help="dataset folder")
+    p.add_argument("--split", default="test", help="split name (default: test)")
+    p.add_argument("--limit", type=int, default=None, help="evaluate at most this many tasks")
+    p.add_argument("--threshold", type=float, default=0.5, help="binarisation threshold for IoU")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--fp32", action="store_true", help="run in fp32 instead of bf16 autocast")
+    p.add_argument("--out", default=None, help="JSON file to write (default: eval_<dataset>_<split>.json in the "
+                                               "current folder)")
+    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object instead of the table")
+    p.add_argument("--progress", action="store_true", help="show a progress bar")
+    p.set_defaults(func=_eval)
+
+
+def _dataset(name: str, root: str, split: str):
+    from langservo.data.registry import DatasetSpec, build_dataset
+
+    options = {"include_negatives": True} if name == "sim" else {}
+    if name in ("phrasecut", "dis5k"):
+        options["templates"] = False
+    return build_dataset(DatasetSpec(name=name, root=root, split=split, options=options), negatives=False)
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from langservo.evaluation.runner import evaluate_dataset, predictor_fn
+    from langservo.evaluation.tables import format_table
+    from langservo.segmentation import load_model
+
+    try:
+        dataset = _dataset(args.dataset, args.root, args.split)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"eval: {exc}", file=sys.stderr)
+        return 2
+    try:
+        model = load_model(args.model, device=args.device)
+    except (FileNotFoundError, OSError, ValueError) as exc:
+        print(f"eval: cannot load the model: {exc}", file=sys.stderr)
+        return 2
+    name = Path(args.model).name if args.model else "built-in"
+    report = evaluate_dataset(predictor_fn(model, args.device, bf16=not args.fp32), args.dataset, dataset, args.split,
+                              threshold=args.threshold, limit=args.limit, progress=args.progress, model_name=name)
+    data = report.to_dict()
+    out = Path(args.out or f"eval_{args.dataset}_{args.split}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(data, fh, indent=2)
+    os.replace(tmp, out)
+    if args.json:
+        print(json.dumps(data))
+    else:
+        print(format_table(args.dataset, report.metrics, model=f"CLIPU2Net ({name})"))
+        print(f"{report.metrics.get('tasks', report.metrics.get('count'))} tasks; metrics written to {out}")
+    return 0

@@ -1,0 +1,149 @@
+"""Finish a run: evaluate on the held-out split and write a self-contained model folder with a model card.
+
+The folder is what ``load_model(DIR)`` (and, for the built-in model, ``load_model(None)``) reads:
+config.json, model.safetensors (backbone included), tokenizer files, train_config.json, metrics.json
+(``test_miou``, ``test_ciou``, per-kind numbers, training time) and MODEL_CARD.md.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from langservo.data.registry import DatasetSpec, build_dataset
+from langservo.training.config import TrainConfig
+
+MAX_MB = 50.0
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
+def evaluate_split(model: Any, config: TrainConfig, split: str, limit: int | None = None,
+                   progress: bool = False) -> dict[str, Any]:
+    """Metrics of ``model`` on ``split`` of the training dataset (IoU protocol; sim: with negatives)."""
+    from langservo.evaluation.runner import DATASET_PROTOCOL, evaluate_dataset, predictor_fn
+
+    spec = config.data
+    options = dict(spec.options)
+    if spec.name == "sim":
+        options["include_negatives"] = True
+    if spec.name in ("phrasecut", "dis5k"):
+        options["templates"] = False
+    dataset = build_dataset(DatasetSpec(spec.name, spec.root, split, 0.0, options, spec.parts), negatives=False)
+    if spec.name not in DATASET_PROTOCOL:
+        raise ValueError(f"no evaluation protocol for {spec.name!r}")
+    was_training = model.training
+    model.eval()
+    try:
+        report = evaluate_dataset(predictor_fn(model, str(model.device)), spec.name, dataset, split,
+                                  threshold=config.evaluation.threshold, limit=limit, progress=progress)
+    finally:
+        model.train(was_training)
+    return report.metrics
+
+
+def export_model(model: Any, config: TrainConfig, dest: str | Path, train_info: dict[str, Any],
+                 progress: bool = False) -> dict[str, Any]:
+    """Evaluate (config.evaluation) and write the model folder ``dest``. Returns metrics.json's content."""
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    metrics: dict[str, Any] = {}
+    ev = config.evaluation
+    if ev.split:
+        for split in dict.fromkeys([ev.split, "val"]):
+            try:
+                res = evaluate_split(model, config, split, ev.limit, progress)
+            except ValueError:
+                if split == ev.split:
+                    raise
+                continue
+            metrics.update({f"{split}_{k}": v for k, v in res.items()})
+    metrics.update({f"train_{k}": v for k, v in train_info.items()})
+    metrics["evaluation_threshold"] = ev.threshold
+    model.save_pretrained(dest, self_contained=True)
+    _write_atomic(dest / "train_config.json", json.dumps(config.to_dict(), indent=2) + "\n")
+    size_mb = sum(f.stat().st_size for f in dest.iterdir() if f.is_file()) / 1e6
+    metrics["folder_mb"] = round(size_mb, 2)
+    if size_mb > MAX_MB:
+        raise ValueError(f"exported model folder is {size_mb:.1f} MB, above the {MAX_MB} MB limit")
+    _write_atomic(dest / "metrics.json", json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    _write_atomic(dest / "MODEL_CARD.md", model_card(model, config, metrics))
+    return metrics
+
+
+def _fmt(metrics: dict[str, Any], key: str, fmt: str = "{:.3f}") -> str:
+    v = metrics.get(key)
+    return "-" if v is None else fmt.format(v)
+
+
+def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
+    """MODEL_CARD.md: what the model is, how and on what it was trained, for how long, its numbers."""
+    s = model.parameter_summary()
+    cc = model.config.clip_config or {}
+    vc, tc = cc.get("vision_config", {}), cc.get("text_config", {})
+    minutes = metrics.get("train_elapsed_s", 0.0) / 60
+    lines = [
+        "# Built-in CLIPU2Net (compact, trained from scratch on simulator data)",
+        "",
+        "## What it is",
+        "",
+        "A CLIPU2Net with the paper's architecture (CLIP-style text and vision transformers, masked multimodal",
+        "fusion, U-shaped transformer decoder and mini U2-Net with RSU blocks, outputs [S_fuse, S1..S4]) at a",
+        "small width. No pretrained CLIP weights can be downloaded on the machine it was made on, so the whole",
+        "model, backbone included, was trained from random initialisation on images rendered by this project's",
+        "PyBullet simulator (`langservo datagen`). It knows the simulator's objects and their parts (handles,",
+        "blades, heads, doors, drawers) by the catalogue's phrases; it has never seen a real photograph and is",
+        "not a substitute for the paper's model on real images (load real CLIP weights for that, see README).",
+        "",
+        "## Architecture",
+        "",
+        f"- input {model.config.image_size} px; vision transformer width {vc.get('hidden_size')}, "
+        f"{vc.get('num_hidden_layers')} blocks, patch {vc.get('patch_size')}; text transformer width "
+        f"{tc.get('hidden_size')}, {tc.get('num_hidden_layers')} blocks, vocabulary {tc.get('vocab_size')} "
+        "(CLIP-format BPE tokenizer built from the phrase corpus)",
+        f"- fusion D = {model.config.fusion_dim}, {model.config.fusion_layers} masked-attention layers; RSU channels "
+        f"{model.config.rsu_channels} (mid {model.config.rsu_mid}); decoder taps blocks {list(model.config.extract_layers)}",
+        f"- parameters: {s['trainable_params']:,} in all ({s['head_params']:,} fusion + decoder, "
+        f"{s['backbone_params']:,} backbone); folder size {metrics.get('folder_mb')} MB",
+        "",
+        "## Training",
+        "",
+        f"- data: `{config.data.root}` (simulated referring dataset, split by scene), split `{config.data.split}`, "
+        f"negatives with probability {config.data.negative_prob}",
+        f"- {metrics.get('train_step')} steps of {config.batch_size} samples "
+        f"({metrics.get('train_samples_seen')} samples), AdamW lr {config.lr} with "
+        f"{config.warmup_steps} warm-up steps and cosine annealing, weight decay {config.weight_decay}, "
+        f"{metrics.get('train_precision')} autocast, flips (left/right swapped in phrases) and colour jitter",
+        f"- loss: sum over S_fuse and S1..S4 of focal + Dice, weights {list(config.loss.weights)}",
+        f"- wall time {minutes:.1f} min on {metrics.get('train_device', 'cpu')} "
+        f"({metrics.get('train_hardware', '')}); mean throughput {_fmt(metrics, 'train_images_per_s', '{:.1f}')} img/s",
+        f"- final training loss {_fmt(metrics, 'train_final_loss', '{:.4f}')}",
+        "- reproduce: `langservo datagen` with the settings in the data folder's index.json, then "
+        "`langservo train --config configs/builtin.yaml` (resumable: run it again after an interruption)",
+        "",
+        "## Results (held-out simulated test split: new scenes; threshold 0.5)",
+        "",
+        "| split | mIoU | cIoU | mIoU objects | mIoU parts | part->whole-object IoU | part leak | negative FP |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for split in ("test", "val"):
+        if f"{split}_miou" in metrics:
+            lines.append(f"| {split} | " + " | ".join(_fmt(metrics, f"{split}_{k}") for k in (
+                "miou", "ciou", "miou_object", "miou_part", "part_object_iou", "part_leak", "negative_fp")) + " |")
+    lines += [
+        "",
+        "mIoU: mean IoU over tasks; cIoU: sum of intersections / sum of unions (PhraseCut protocol). "
+        "part->whole-object IoU: IoU of the prediction for a part phrase with the whole object's mask (low = the "
+        "part is kept apart from the object); part leak: share of a part prediction that falls on the rest of "
+        "the object; negative FP: share of the image marked for phrases naming nothing in the scene.",
+        "",
+    ]
+    return "\n".join(lines)
