@@ -102,15 +102,19 @@ def _stem(z: float) -> Shape:
     return Shape("cylinder", (0.003, 0.015), (0, 0, z), rgba=BROWN)
 
 
+# Graspable items are at most ~6.5 cm across where the fingers close: the Panda's fingers open
+# 7.2 cm between the pads, and the kinematic arm would shove anything wider.
+
+
 def _fruits() -> list[ObjectSpec]:
     return [
         _item("apple", "red", _ph("apple", "red apple"), "round",
-              S.sphere("apple", RED, 0.034, 0.15, (_stem(0.072),)), radius=0.045),
+              S.sphere("apple", RED, 0.031, 0.15, (_stem(0.066),)), radius=0.045),
         _item("lemon", "yellow", _ph("lemon", "yellow lemon"), "round",
               S.lying_capsule("lemon", YELLOW, 0.027, 0.02, 0.1), radius=0.04),
         _item("red pepper", "red", _ph("red pepper", "red bell pepper", "pepper"), "round",
-              S.sphere("red_pepper", _rgb(0.8, 0.05, 0.05), 0.033, 0.15,
-                       (Shape("cylinder", (0.006, 0.02), (0, 0, 0.072), rgba=LEAF),)), radius=0.045),
+              S.sphere("red_pepper", _rgb(0.8, 0.05, 0.05), 0.031, 0.15,
+                       (Shape("cylinder", (0.006, 0.02), (0, 0, 0.068), rgba=LEAF),)), radius=0.045),
         _item("carrot", "orange", _ph("carrot", "orange carrot"), "elongated",
               S.lying_capsule("carrot", ORANGE, 0.014, 0.12, 0.08,
                               (Shape("cylinder", (0.008, 0.04), (-0.09, 0, 0.014), (0, HALF_PI, 0), rgba=LEAF),)),
@@ -125,7 +129,7 @@ def _fruits() -> list[ObjectSpec]:
               S.sphere("strawberry", _rgb(0.9, 0.08, 0.15), 0.02, 0.03,
                        (Shape("cylinder", (0.012, 0.006), (0, 0, 0.04), rgba=LEAF),)), radius=0.03),
         _item("tennis ball", "yellow", _ph("tennis ball", "yellow tennis ball", "ball"), "round",
-              S.sphere("tennis_ball", _rgb(0.8, 0.95, 0.2), 0.033, 0.06), radius=0.04),
+              S.sphere("tennis_ball", _rgb(0.8, 0.95, 0.2), 0.031, 0.06), radius=0.04),
     ]
 
 
@@ -177,9 +181,9 @@ def _cans_bottles() -> list[ObjectSpec]:
 def _cups() -> list[ObjectSpec]:
     return [
         _item("plastic cup", "red", _ph("plastic cup", "red plastic cup", "red cup"), "upright",
-              S.round_container("plastic_cup", _rgb(0.9, 0.15, 0.2), 0.038, 0.1, 0.005, 12, 0.05), radius=0.05),
+              S.round_container("plastic_cup", _rgb(0.9, 0.15, 0.2), 0.031, 0.1, 0.005, 12, 0.05), radius=0.05),
         _item("glass cup", "clear", _ph("glass cup", "glass", "transparent cup"), "upright",
-              S.round_container("glass_cup", CLEAR, 0.036, 0.1, 0.005, 12, 0.1), radius=0.05),
+              S.round_container("glass_cup", CLEAR, 0.031, 0.1, 0.005, 12, 0.1), radius=0.05),
     ]
 
 

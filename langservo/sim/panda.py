@@ -8,7 +8,6 @@ model's.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
 from pathlib import Path
 
 import pybullet_data
@@ -25,11 +24,6 @@ HOME_Q: tuple[float, ...] = (0.0, -0.6, 0.0, -2.3, 0.0, 1.7, 0.785)
 Q_LOWER = (-2.9671, -1.8326, -2.9671, -3.1416, -2.9671, -0.0873, -2.9671)
 Q_UPPER = (2.9671, 1.8326, 2.9671, 0.0, 2.9671, 3.8223, 2.9671)
 HIDDEN_LINKS = tuple(f"panda_link{i}" for i in range(8))
-
-
-@dataclass(frozen=True)
-class PandaModel:
-    urdf: Path
 
 
 def panda_urdf(cache_dir: Path | None, render_arm: bool) -> Path:

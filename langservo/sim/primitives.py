@@ -6,9 +6,9 @@ and the primitive turns that image alignment into a 3-D motion:
 
 - `grasp`: cast the ray through the aligned pixel (default the gripper point (W/2, 4H/5); rays
   within 12 px are tried when it meets no object), take the hit link; the grasp point keeps the
-  hit's coordinate across the fingers and takes the link centre's along the image vertical and the
-  approach axis (at most 3.5 cm past the link's near side; fingertips >= 1 mm above what it lies
-  on for downward approaches). Go to a pre-grasp 8 cm before it along the approach axis (hand
+  hit's sideways coordinate (horizontal, across the approach) and takes the link centre's
+  otherwise (at most 3.5 cm past the link's near side along the approach; fingertips >= 1 mm
+  above what it lies on for downward approaches). Go to a pre-grasp 8 cm before it along the approach axis (hand
   orientation unchanged), descend along the approach axis, close, lift 15 cm.
 - `place`: cast the ray through the aligned pixel past the carried object onto the container, move
   the carried object over that point above the container's rim, lower it, open, retract.
@@ -54,7 +54,7 @@ def cast_pixel(world: "SimWorld", pixel: tuple[float, float] | None, exclude: It
     d = cam.R @ pixel_ray(u, v, world.camera)
     skip = set(exclude) | {world.robot.body}
     start = cam.t.copy()
-    for _ in range(8):
+    for _ in range(24):  # step past skipped bodies (fingers, hand, the carried object, its contents)
         end = start + d * 2.5
         hit = pb.rayTest(start.tolist(), end.tolist(), physicsClientId=world.client)[0]
         if hit[0] < 0:
@@ -113,17 +113,19 @@ def grasp(world: "SimWorld", pixel: tuple[float, float] | None = None, depth: fl
         return PrimitiveResult(False, "grasp: no object on the ray through the aligned pixel")
     owner = _owner(world, hit.body)
     hand = robot.hand_pose()
-    x, z = hand.R[:, 0], hand.R[:, 2]
-    # Across the fingers (hand y) the servo decided where to grasp: keep the ray hit's coordinate.
-    # Along the image's vertical (hand x) and the approach (hand z) use the centre of the hit
-    # link (of the whole container when the ray went into its contents), but reach at most
-    # `depth` past the link's near side (the fingers are 5 cm long).
+    z = hand.R[:, 2]
+    # Sideways (horizontal, across the approach; the fingers' axis when approaching from above)
+    # the servo decided where to grasp: keep the ray hit's coordinate. Otherwise use the centre
+    # of the hit link (of the whole container when the ray went into its contents), but reach
+    # at most `depth` past the link's near side (the fingers are 5 cm long).
+    side = np.cross([0.0, 0.0, 1.0], z)
+    side = side / np.linalg.norm(side) if np.linalg.norm(side) > 0.3 else hand.R[:, 1]
     if owner is not None and hit.body in owner.particles:
         lo, hi = _aabb(world, owner.body)
     else:
         lo, hi = _aabb(world, hit.body, hit.link)
     c = (lo + hi) / 2
-    goal = hit.point + np.dot(c - hit.point, x) * x + np.dot(c - hit.point, z) * z
+    goal = c + np.dot(hit.point - c, side) * side
     corners = np.array([[a, b, d] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for d in (lo[2], hi[2])])
     near = float(np.min(corners @ z))
     if float(goal @ z) > near + depth:

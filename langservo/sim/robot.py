@@ -304,7 +304,7 @@ class SimRobot:
             pb.resetJointState(self.body, j, float(qj), physicsClientId=self._cid)
         self._q_hold = np.asarray(q, dtype=float)
         pb.setJointMotorControlArray(self.body, list(panda.ARM_JOINTS), pb.POSITION_CONTROL,
-                                     targetPositions=self._q_hold.tolist(), forces=[500.0] * 7,
+                                     targetPositions=self._q_hold.tolist(), forces=[2000.0] * 7,
                                      physicsClientId=self._cid)
 
     def _hold_fingers(self) -> None:
