@@ -97,8 +97,11 @@ class SimWorld:
         robot_urdf = panda.panda_urdf(self._cache, self.config.render_arm)
         body = pb.loadURDF(str(robot_urdf), [0, 0, 0], useFixedBase=True,
                            flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
-        for j in range(pb.getNumJoints(body, physicsClientId=cid)):
+        for j in range(-1, pb.getNumJoints(body, physicsClientId=cid)):
             pb.changeDynamics(body, j, lateralFriction=1.5, physicsClientId=cid)
+            # The arm follows IK kinematically; contacts with the (static) table would only push it
+            # off its commanded pose, so the robot does not collide with the table.
+            pb.setCollisionFilterPair(body, self.table, j, -1, 0, physicsClientId=cid)
         self.robot = SimRobot(self, body, self.config.robot)
         self.objects: list[SceneObject] = []
         self._proj = projection_matrix(self.camera)
