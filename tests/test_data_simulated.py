@@ -1,0 +1,51 @@
+"""`langservo datagen`: simulator scenes -> shards + index; deterministic, resumable, split by scene."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from langservo.cli import main
+from langservo.data.simulated import DatagenConfig, SimulatedReferringDataset, generate
+
+
+def test_split_ranges_cover_scenes_once():
+    cfg = DatagenConfig(n=23, shard_size=4)
+    r = cfg.split_ranges()
+    assert r == {"train": (0, 18), "val": (18, 20), "test": (20, 23)}
+    scenes = [s for _, _, a, b in cfg.shards() for s in range(a, b)]
+    assert scenes == list(range(23))
+    with pytest.raises(ValueError):
+        DatagenConfig(fractions=(0.5, 0.5, 0.5))
+
+
+@pytest.mark.e2e
+def test_datagen_resumes_and_reads_back(tmp_path, capsys):
+    out = tmp_path / "sim"
+    args = ["datagen", "--out", str(out), "--n", "5", "--image-size", "48", "--shard-size", "2",
+            "--fractions", "0.6,0.2,0.2", "--no-progress", "--json"]
+    assert main(args) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["splits"]["train"]["images"] == 3 and summary["splits"]["test"]["images"] == 1
+    index = json.loads((out / "index.json").read_text())
+    assert index["complete"] and index["image_size"] == 48 and len(index["vocabulary"]) > 50
+    shard = out / "train" / "shard-00001.npz"
+    before = np.load(shard)["rgb"].copy()
+    first = (out / "train" / "shard-00000.json").stat().st_mtime_ns
+    (out / "train" / "shard-00001.json").unlink()  # an interrupted run: this shard was not finished
+    assert main(args) == 0
+    assert (out / "train" / "shard-00000.json").stat().st_mtime_ns == first  # finished shard skipped
+    assert np.array_equal(np.load(shard)["rgb"], before)  # re-rendered identically
+    ds = SimulatedReferringDataset(out, "train")
+    kinds = {ds[i].kind for i in range(len(ds))}
+    assert "object" in kinds
+    s = ds[0]
+    assert s.image.shape == (48, 48, 3) and s.mask.any() and s.phrase.startswith("the ")
+    rec = ds.record(0)
+    assert all(n not in rec["scene_phrases"] for n in rec["negatives"])
+    test_scenes = {SimulatedReferringDataset(out, "test")[0].meta["scene"]}
+    assert test_scenes.isdisjoint({ds[i].meta["scene"] for i in range(len(ds))})
+    with pytest.raises(ValueError, match="other settings"):
+        generate(out, DatagenConfig(n=5, image_size=64, shard_size=2, fractions=(0.6, 0.2, 0.2)), progress=False)

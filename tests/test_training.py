@@ -1,0 +1,157 @@
+"""Loss, config, resumable sample stream, training loop with exact resume, CLI + export (tiny model)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import safetensors.torch
+import torch
+import yaml
+from fixtures.builders import TINY_COMPACT, make_sim
+
+from langservo.cli import main
+from langservo.data.registry import DatasetSpec
+from langservo.training.config import ModelSpec, TrainConfig, load_train_config
+from langservo.training.loop import cosine_lambda, train
+from langservo.training.loss import LossConfig, clipu2net_loss, dice_loss, focal_loss
+from langservo.training.stream import SampleStream
+
+
+@pytest.fixture(scope="module")
+def sim_root(tmp_path_factory):
+    return make_sim(tmp_path_factory.mktemp("sim"), size=32, n=10)
+
+
+def tiny_config(root, out, **kw) -> TrainConfig:
+    base = dict(data=DatasetSpec(name="sim", root=str(root), negative_prob=0.2),
+                model=ModelSpec(compact=dict(TINY_COMPACT), build_tokenizer=True, tokenizer_vocab_size=600),
+                out_dir=str(out), max_steps=4, batch_size=4, micro_batch_size=2, checkpoint_every=2,
+                log_every=1, progress=False, precision="fp32", torch_threads=1)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+# --- loss -----------------------------------------------------------------------------------------
+
+def test_loss_prefers_the_right_answer_and_sums_five_outputs():
+    target = torch.zeros(2, 1, 8, 8)
+    target[:, :, 2:6, 2:6] = 1
+    good = (target * 20 - 10).repeat(1, 5, 1, 1)
+    bad = -good
+    lg, lb = clipu2net_loss(good, target), clipu2net_loss(bad, target)
+    assert lg.total < 0.05 < lb.total
+    assert set(lg.parts) == {"fuse", "side1", "side2", "side3", "side4"}
+    only_fuse = clipu2net_loss(bad, target, LossConfig(weights=(1, 0, 0, 0, 0)))
+    assert torch.isclose(only_fuse.total * 5, lb.total, rtol=1e-5)
+    # focal + dice per output
+    manual = focal_loss(bad[:, :1], target) + dice_loss(bad[:, :1], target)
+    assert torch.isclose(only_fuse.total, manual)
+    with pytest.raises(ValueError):
+        clipu2net_loss(good[:, :4], target)
+    with pytest.raises(ValueError):
+        LossConfig(weights=(1, 1))
+
+
+def test_dice_of_empty_target_and_empty_prediction_is_zero():
+    t = torch.zeros(1, 1, 4, 4)
+    assert dice_loss(torch.full_like(t, -30.0), t) < 1e-6
+
+
+def test_cosine_schedule():
+    f = cosine_lambda(100, 10, 0.1)
+    assert f(0) == pytest.approx(0.1) and f(9) == pytest.approx(1.0)
+    assert f(10) == pytest.approx(1.0) and f(100) == pytest.approx(0.1)
+    assert f(55) == pytest.approx(0.55)
+
+
+# --- config -------------------------------------------------------------------------------------------
+
+def test_config_yaml_and_errors(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text(yaml.safe_dump({"data": {"name": "sim", "root": "x"}, "max_steps": 7,
+                                 "loss": {"weights": [1, 1, 1, 1, 2]}, "model": {"compact": {"image_size": 64}}}))
+    cfg = load_train_config(p)
+    assert cfg.max_steps == 7 and cfg.loss.weights[-1] == 2.0 and cfg.lr == 5e-4 and cfg.batch_size == 64
+    assert TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))).to_dict() == cfg.to_dict()
+    j = tmp_path / "c.json"
+    j.write_text(json.dumps({"max_steps": 3}))
+    assert load_train_config(j).max_steps == 3
+    p.write_text("max_stepz: 3\n")
+    with pytest.raises(ValueError, match="max_stepz"):
+        load_train_config(p)
+    with pytest.raises(ValueError, match="only one"):
+        ModelSpec(pretrained="a", compact={})
+    assert TrainConfig(batch_size=64, micro_batch_size=16).accumulation(2) == 2
+    with pytest.raises(ValueError):
+        TrainConfig(batch_size=10, micro_batch_size=4).accumulation(1)
+
+
+# --- data stream ------------------------------------------------------------------------------------
+
+def _take(stream, n):
+    it = iter(stream)
+    return [next(it) for _ in range(n)]
+
+
+def test_stream_resume_and_ranks():
+    full = [k for b in _take(SampleStream(7, 2, seed=3), 10) for k in b]
+    resumed = [k for b in _take(SampleStream(7, 2, seed=3, start=6), 7) for k in b]
+    assert resumed == full[6:20]
+    assert sorted(i for e, i in full[:7]) == list(range(7)) and {e for e, _ in full[:7]} == {0}
+    r0 = [k for b in _take(SampleStream(7, 2, seed=3, rank=0, world_size=2), 3) for k in b]
+    r1 = [k for b in _take(SampleStream(7, 2, seed=3, rank=1, world_size=2), 3) for k in b]
+    assert r0 == full[0:12:2] and r1 == full[1:12:2]
+
+
+# --- loop ---------------------------------------------------------------------------------------------
+
+def _weights(folder):
+    return safetensors.torch.load_file(str(folder / "model.safetensors"))
+
+
+def test_resume_is_exact(sim_root, tmp_path):
+    out = tmp_path / "run"
+    straight = train(tiny_config(sim_root, out))
+    assert straight.step == 4 and len(straight.losses) == 4
+    ckpts = out / "checkpoints"
+    assert sorted(p.name for p in ckpts.glob("step-*")) == ["step-0000002", "step-0000004"]  # keep_checkpoints=2
+    final = _weights(ckpts / "step-0000004")
+    # Simulate an interruption right after the step-2 checkpoint: drop step 4, point `latest` back.
+    import shutil
+
+    shutil.rmtree(ckpts / "step-0000004")
+    (ckpts / "latest").write_text("step-0000002\n")
+    resumed = train(tiny_config(sim_root, out))
+    assert resumed.step == 4 and [s for s, _ in resumed.losses] == [3, 4]
+    assert resumed.losses[-1][1] == pytest.approx(straight.losses[-1][1], rel=1e-5)
+    again = _weights(ckpts / "step-0000004")
+    assert final.keys() == again.keys()
+    for k in final:
+        assert torch.allclose(final[k], again[k], atol=1e-6), k
+    done = train(tiny_config(sim_root, out))  # a finished run does not train again
+    assert done.step == 4 and done.losses == []
+
+
+def test_time_limit_checkpoints_and_stops(sim_root, tmp_path):
+    res = train(tiny_config(sim_root, tmp_path / "t", max_steps=50, max_minutes=0.0))
+    assert res.stopped_early and res.step == 1
+    assert (tmp_path / "t" / "checkpoints" / "latest").read_text().strip() == "step-0000001"
+
+
+@pytest.mark.e2e
+def test_cli_train_exports_a_loadable_model(sim_root, tmp_path):
+    cfg = tiny_config(sim_root, tmp_path / "run", max_steps=2, export_dir=str(tmp_path / "export"))
+    path = tmp_path / "cfg.yaml"
+    path.write_text(yaml.safe_dump(cfg.to_dict()))
+    assert main(["train", "--config", str(path)]) == 0
+    exp = tmp_path / "export"
+    metrics = json.loads((exp / "metrics.json").read_text())
+    assert {"test_miou", "test_ciou", "test_miou_part", "test_part_object_iou", "train_step"} <= set(metrics)
+    assert metrics["train_step"] == 2 and 0.0 <= metrics["test_miou"] <= 1.0
+    assert "trained from scratch" in (exp / "MODEL_CARD.md").read_text()
+    from langservo.segmentation import load_model
+
+    model = load_model(exp)
+    assert model.config.image_size == 32 and len(model.tokenize(["the red box"])["input_ids"][0]) > 2
+    assert main(["train", "--config", str(tmp_path / "missing.yaml")]) == 2
