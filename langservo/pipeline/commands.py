@@ -20,7 +20,8 @@ DEFAULT_SERVO_OUT = Path("runs") / "servo"
 
 # --- choosing the simulated scene for a task text ---------------------------------------------
 def _norm(text: str) -> str:
-    return " ".join(re.sub(r"[^a-z0-9 ]+", " ", text.lower()).split())
+    words = re.sub(r"[^a-z0-9 ]+", " ", text.lower()).split()
+    return " ".join(words[1:] if words[:1] == ["the"] else words)
 
 
 def task_row_for(text: str, plan: Any | None = None) -> Any:

@@ -85,6 +85,7 @@ class TaskRunConfig:
     rotation_axis: str = ROTATION_AXIS
     features: FeatureConfig = FeatureConfig()
     check_holding: bool = True
+    fill_occlusion: bool = True  # place stage: carried-object pixels inside the target's hull count as target
 
     def __post_init__(self) -> None:
         for name in ("tolerance_px", "tolerance_sine", "explore_linear", "explore_angular", "max_step_linear",
@@ -247,10 +248,13 @@ class _Stage:
 
     def __init__(self, name: str, env: TaskEnvironment, perception: Perception,
                  interaction: ObjectGripperInteraction | ObjectObjectInteraction, prompts: dict[str, str],
-                 on_step: OnStep | None) -> None:
+                 on_step: OnStep | None, fill_occlusion: bool = True) -> None:
         self.name, self.env, self.perception, self.interaction = name, env, perception, interaction
         self.prompts = prompts  # source -> phrase ("target", and "carried" in object-object)
         self.on_step = on_step
+        self.fill_occlusion = fill_occlusion
+        self.threshold = interaction.feature_config.threshold
+        self.carried_mask: np.ndarray | None = None  # static in the eye-in-hand view, kept from frame 1
         self.last_image: np.ndarray | None = None
         self.last_maps: dict[str, np.ndarray] = {}
         self.last_error: StackedError | None = None
@@ -264,7 +268,13 @@ class _Stage:
         self.last_image = image
         self.last_maps = {s: maps[k] for k, s in enumerate(sources)}
         if isinstance(inter, ObjectObjectInteraction):
-            err = inter.errors(self.last_maps["target"], self.last_maps.get("carried"))
+            if "carried" in self.last_maps:
+                self.carried_mask = self.last_maps["carried"] >= self.threshold
+            target = self.last_maps["target"]
+            if self.fill_occlusion and self.carried_mask is not None:
+                target = fill_occluded(target, self.carried_mask, self.threshold)
+                self.last_maps["target"] = target
+            err = inter.errors(target, self.last_maps.get("carried"))
         else:
             err = inter.errors(self.last_maps["target"])
         self.last_error = err
@@ -276,6 +286,29 @@ class _Stage:
         self.on_step(StepEvent(self.name, record, self.last_image, dict(self.last_maps),
                                dict(self.interaction.features), self.last_error,
                                list(self.interaction.specs)))
+
+
+def fill_occluded(target: np.ndarray, occluder: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+    """The target's saliency with the occluder's pixels inside the target's convex hull set to 1.
+
+    In the place stage the carried object sits in front of the target and, once they are aligned,
+    hides the target's middle: the visible rest is a ring or a few slivers whose centroid jumps from
+    frame to frame. Counting the hidden part inside the target's outline as target gives the
+    centroid of the whole outline instead (amodal completion by the convex hull). `target`: (H, W)
+    float in [0, 1]; `occluder`: (H, W) bool. Returns a new float32 map.
+    """
+    import cv2
+
+    visible = target >= threshold
+    if not visible.any() or not occluder.any():
+        return target
+    points = cv2.findNonZero(visible.astype(np.uint8))
+    hull = cv2.convexHull(points)
+    inside = np.zeros(target.shape, np.uint8)
+    cv2.fillConvexPoly(inside, hull, 1)
+    out = np.array(target, dtype=np.float32, copy=True)
+    out[(inside > 0) & occluder] = 1.0
+    return out
 
 
 def _servo(stage: _Stage, robot: Any, axes: tuple[str, ...], config: TaskRunConfig,
@@ -394,7 +427,7 @@ def _run_stage(stage: StageResult, env: TaskEnvironment, perception: Perception,
     # A new stage starts from a new view: trackers re-annotate, as a user of the classical
     # interface would mark the new target.
     perception.reset()
-    runner = _Stage(stage.name, env, perception, inter, stage.prompts, on_step)
+    runner = _Stage(stage.name, env, perception, inter, stage.prompts, on_step, config.fill_occlusion)
     try:
         stage.servo = _servo(runner, env.robot, stage.axes, config, stage.tolerance)
         if not stage.servo.converged:

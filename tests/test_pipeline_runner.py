@@ -1,0 +1,241 @@
+"""run_task on a fake planar world (fast) and on the simulator (e2e), and the runner's helpers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from langservo.geometry import ConstraintSpec, saliency_features
+from langservo.pipeline.axes import AxisSubsetRobot, stage_axes
+from langservo.pipeline.environment import PrimitiveOutcome, TaskEnvironment
+from langservo.pipeline.runner import TaskRunConfig, aligned_pixel, run_task
+from langservo.planning import Plan
+
+SIZE = 96
+
+
+# --- a fake world: a disc on a plane seen by a camera that translates ------------------------
+class PlanarRobot:
+    """Cartesian robot over (vx, vy, vz, wz); the camera image shifts by -px_per_m * (x, y)."""
+
+    control_space = "cartesian"
+    axis_names = ("vx", "vy", "vz", "wz")
+    dof = 4
+
+    def __init__(self) -> None:
+        self.q = np.zeros(4)
+        self.commands: list[np.ndarray] = []
+
+    def positions(self) -> np.ndarray:
+        return self.q.copy()
+
+    def velocity_limits(self) -> np.ndarray:
+        return np.array([0.1, 0.1, 0.1, 0.6])
+
+    def command_velocity(self, velocity: np.ndarray, duration: float) -> None:
+        v = np.asarray(velocity, float)
+        assert v.shape == (4,)
+        assert np.all(np.abs(v) <= self.velocity_limits() + 1e-9), v  # limits always hold
+        self.commands.append(v.copy())
+        self.q = self.q + v * duration
+
+    def stop(self) -> None:
+        pass
+
+    def camera_image(self) -> np.ndarray:
+        return np.zeros((SIZE, SIZE, 3), np.uint8)
+
+    def open_gripper(self) -> None:
+        pass
+
+    def close_gripper(self) -> None:
+        pass
+
+
+@dataclass
+class PlanarEnv:
+    """TaskEnvironment with two discs (an object to pick, a container) on a plane."""
+
+    objects: dict[str, tuple[float, float]] = field(default_factory=lambda: {"the lemon": (30.0, 25.0),
+                                                                            "the bowl": (70.0, 40.0)})
+    px_per_m: float = 400.0
+    holds_after_grasp: bool = True
+    calls: list[str] = field(default_factory=list)
+    _robot: PlanarRobot = field(default_factory=PlanarRobot)
+    _holding: bool = False
+
+    @property
+    def robot(self) -> PlanarRobot:
+        return self._robot
+
+    def camera_image(self) -> np.ndarray:
+        return np.zeros((SIZE, SIZE, 3), np.uint8)
+
+    def mask(self, phrase: str) -> np.ndarray:
+        vv, uu = np.mgrid[0:SIZE, 0:SIZE]
+        if phrase not in self.objects:
+            return np.zeros((SIZE, SIZE), bool)
+        if self._holding and phrase == "the lemon":
+            u, v = SIZE / 2, 0.8 * SIZE  # carried: static at the gripper point
+        else:
+            u0, v0 = self.objects[phrase]
+            u, v = u0 - self.px_per_m * self._robot.q[0], v0 - self.px_per_m * self._robot.q[1]
+        return (uu - u) ** 2 + (vv - v) ** 2 <= 36
+
+    def grasp(self, pixel=None) -> PrimitiveOutcome:
+        self.calls.append(f"grasp {pixel}")
+        self._holding = self.holds_after_grasp
+        return PrimitiveOutcome("grasp", True, "closed")
+
+    def pull(self, pixel=None) -> PrimitiveOutcome:
+        self.calls.append("pull")
+        return PrimitiveOutcome("pull", True, "pulled")
+
+    def view_place_target(self) -> PrimitiveOutcome:
+        self.calls.append("view")
+        return PrimitiveOutcome("view_place_target", True, "viewing")
+
+    def place(self, pixel=None) -> PrimitiveOutcome:
+        self.calls.append(f"place {pixel}")
+        self._holding = False
+        return PrimitiveOutcome("place", True, "released")
+
+    def pour(self, pixel=None) -> PrimitiveOutcome:
+        return PrimitiveOutcome("pour", True, "poured")
+
+    def holding(self) -> bool:
+        return self._holding
+
+    def check(self) -> tuple[bool, str]:
+        return "place" in " ".join(self.calls) or self.calls[-1].startswith("grasp"), "checked"
+
+    def describe(self) -> dict:
+        return {"fake": True}
+
+
+class MaskPerception:
+    name = "fake-oracle"
+
+    def __init__(self, env: PlanarEnv, blind: bool = False, fail: bool = False) -> None:
+        self.env, self.blind, self.fail, self.resets = env, blind, fail, 0
+
+    def reset(self) -> None:
+        self.resets += 1
+
+    def saliency(self, image, prompts):
+        if self.fail:
+            raise RuntimeError("camera unplugged")
+        if self.blind:
+            return np.zeros((len(prompts), SIZE, SIZE), np.float32)
+        return np.stack([self.env.mask(p) for p in prompts]).astype(np.float32)
+
+
+FAST = TaskRunConfig(tolerance_px=1.0, reference_width=SIZE)
+
+
+def test_fake_env_is_a_task_environment():
+    assert isinstance(PlanarEnv(), TaskEnvironment)
+
+
+def test_pick_and_place_runs_both_stages_on_a_fake_world():
+    env = PlanarEnv()
+    perception = MaskPerception(env)
+    events = []
+    result = run_task("put the lemon in the bowl", env, perception, config=FAST, on_step=events.append)
+    assert result.success, result.reason
+    assert [s.name for s in result.stages] == ["grasp", "place"]
+    assert all(s.servo is not None and s.servo.converged for s in result.stages)
+    assert result.stages[0].axes == ("vx", "vy")  # p2p: translations across the optical axis only
+    assert env.calls[0].startswith("grasp") and env.calls[1] == "view" and env.calls[2].startswith("place")
+    assert perception.resets == 2  # a fresh annotation per stage
+    assert {e.stage for e in events} == {"grasp", "place"}
+    assert result.history and len(result.history) == sum(s.iterations for s in result.stages)
+    # the robot's unservoed axes were never commanded
+    assert all(c[2] == 0 and c[3] == 0 for c in env.robot.commands)
+    d = result.to_dict()
+    assert d["iterations"] == {"grasp": result.stages[0].iterations, "place": result.stages[1].iterations}
+
+
+def test_lost_target_is_recorded_not_raised():
+    env = PlanarEnv()
+    result = run_task("grasp the lemon", env, MaskPerception(env, blind=True), config=FAST)
+    assert not result.success
+    assert result.failed_stage == "grasp" and "target_lost" in result.reason
+    assert result.stages[0].primitive is None  # no primitive after a failed servo
+
+
+def test_grasp_slip_is_a_failure():
+    env = PlanarEnv(holds_after_grasp=False)
+    result = run_task("put the lemon in the bowl", env, MaskPerception(env), config=FAST)
+    assert not result.success and "grasp slip" in result.reason and result.failed_stage == "grasp"
+
+
+def test_exceptions_inside_an_attempt_are_recorded():
+    env = PlanarEnv()
+    result = run_task("grasp the lemon", env, MaskPerception(env, fail=True), config=FAST)
+    assert not result.success and "camera unplugged" in result.reason and result.traceback
+
+
+def test_planner_errors_are_recorded():
+    env = PlanarEnv()
+    result = run_task("dance a little jig", env, MaskPerception(env), config=FAST)
+    assert not result.success and result.failed_stage == "plan" and result.reason.startswith("planner error")
+
+
+def test_a_ready_plan_skips_the_planner():
+    env = PlanarEnv()
+    plan = Plan.from_dict({"context": "reach-and-grasp", "prompts": {"target": "the lemon"},
+                           "grasp_constraints": ["p2p"]})
+    result = run_task(plan, env, MaskPerception(env), planner=object(), config=FAST)
+    assert result.success and result.plan is plan
+
+
+# --- helpers ---------------------------------------------------------------------------------
+def test_stage_axes():
+    robot = PlanarRobot()
+    assert stage_axes([ConstraintSpec("p2p")], robot) == ("vx", "vy")
+    assert stage_axes([ConstraintSpec("p2p"), ConstraintSpec("par")], robot) == ("vx", "vy", "wz")
+    assert stage_axes([ConstraintSpec("l2l")], robot) == ("vx", "vy", "wz")
+    with pytest.raises(ValueError, match="no Cartesian axes"):
+        stage_axes([ConstraintSpec("p2p")], robot, point_axes=("vx", "wy"))
+
+
+def test_axis_subset_robot_pads_and_selects():
+    robot = PlanarRobot()
+    view = AxisSubsetRobot(robot, ("vx", "wz"))
+    assert view.dof == 2 and view.axis_names == ("vx", "wz")
+    view.command_velocity(np.array([0.05, 0.2]), 1.0)
+    assert np.allclose(robot.q, [0.05, 0, 0, 0.2]) and np.allclose(view.positions(), [0.05, 0.2])
+    assert np.allclose(view.velocity_limits(), [0.1, 0.6])
+    with pytest.raises(ValueError, match="subset"):
+        AxisSubsetRobot(robot, ("vx", "wx"))
+
+
+def test_aligned_pixel_uses_the_point_or_its_foot_on_the_line():
+    vv, uu = np.mgrid[0:64, 0:64]
+    bar = ((np.abs(uu - 40) <= 1) & (vv >= 10) & (vv <= 50)).astype(np.float32)  # vertical bar at u = 40
+    target = saliency_features(bar)
+    gripper = saliency_features(((uu - 32) ** 2 + (vv - 51) ** 2 <= 4).astype(np.float32))
+    assert aligned_pixel([ConstraintSpec("p2p")], gripper, target) == pytest.approx(tuple(gripper.point))
+    u, v = aligned_pixel([ConstraintSpec("p2l")], gripper, target)
+    assert u == pytest.approx(40, abs=0.5) and v <= 51  # on the bar, clamped to its extent
+
+
+# --- the simulator, oracle perception: one task per context -------------------------------------
+@pytest.mark.e2e
+@pytest.mark.parametrize("task_id,seed", [("rg01", 0), ("pp02", 0), ("po03", 0), ("gp01", 3)])
+def test_oracle_run_reaches_success_per_context(task_id, seed):
+    pytest.importorskip("pybullet")
+    from langservo.pipeline.environment import SimTaskEnvironment, make_sim_world
+    from langservo.pipeline.frontends import PerceptionFactory
+    from langservo.suite import get_task
+
+    world = make_sim_world(144)
+    try:
+        env = SimTaskEnvironment.reset(world, task_id, seed)
+        result = run_task(get_task(task_id).task_text, env, PerceptionFactory("oracle").for_env(env))
+    finally:
+        world.close()
+    assert result.success, (result.reason, [s.to_dict()["servo"] and s.iterations for s in result.stages])

@@ -1,0 +1,67 @@
+"""The suite runner: attempt records, resuming after an interruption, the table it writes."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from langservo.pipeline.suite import SuiteConfig, attempt_seed, run_suite
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def test_config_checks():
+    with pytest.raises(ValueError, match="perception"):
+        SuiteConfig(perceptions=("telepathy",))
+    with pytest.raises(ValueError, match="attempts"):
+        SuiteConfig(attempts=4)
+    with pytest.raises(KeyError, match="unknown task id"):
+        SuiteConfig(tasks=("zz99",))
+    assert len(SuiteConfig().rows()) == 46
+
+
+def test_attempt_seeds_are_stable_and_distinct():
+    assert attempt_seed(0, "rg01", 1) == attempt_seed(0, "rg01", 1)
+    assert len({attempt_seed(0, t, a) for t in ("rg01", "rg02") for a in (1, 2, 3)}) == 6
+
+
+@pytest.mark.e2e
+def test_suite_resumes_without_redoing_finished_attempts(tmp_path):
+    pytest.importorskip("pybullet")
+    from langservo.pipeline.environment import make_sim_world
+
+    config = SuiteConfig(perceptions=("oracle",), tasks=("rg01", "po03"), attempts=1, out_dir=tmp_path,
+                         image_size=128)
+    world = make_sim_world(128)
+    lines: list[str] = []
+
+    def stop_after_first(line: str) -> None:
+        lines.append(line)
+        raise _Interrupt  # as if the run were killed right after the first attempt was written
+
+    try:
+        with pytest.raises(_Interrupt):
+            run_suite(config, log=stop_after_first, world=world)
+        first = json.loads((tmp_path / "results.json").read_text())
+        assert [(r["task"], r["attempt"]) for r in first] == [("rg01", 1)]
+        summary = run_suite(config, log=lines.append, world=world)
+    finally:
+        world.close()
+    records = json.loads((tmp_path / "results.json").read_text())
+    assert [(r["task"], r["attempt"]) for r in records] == [("rg01", 1), ("po03", 1)]
+    assert records[0] == first[0]  # not redone
+    for r in records:
+        assert isinstance(r["success"], bool) and r["reason"] and r["perception"] == "oracle"
+        assert {"start", "iterations", "final_errors", "duration_s"} <= r.keys()
+        assert r["start"]["view"] in ("top", "front") and len(r["start"]["start_joints"]) == 7
+    assert len(lines) == 2 and lines[1].startswith("po03")
+    table = (tmp_path / "suite.md").read_text()
+    assert "Oracle masks" in table and "Acc (rules)" in table
+    assert set(summary["average_success"]) == {"oracle"}
+    suite = json.loads((tmp_path / "suite.json").read_text())
+    assert set(suite["modes"]["oracle"]["tasks"]) == {"rg01", "po03"}
+    # a third run has nothing left to do
+    assert run_suite(config, log=lines.append)["targets_run"] == {"oracle": 2} and len(lines) == 2
