@@ -151,7 +151,7 @@ def grasp(world: "SimWorld", pixel: tuple[float, float] | None = None, depth: fl
     return PrimitiveResult(True, "grasp: closed on an object and lifted")
 
 
-def place(world: "SimWorld", pixel: tuple[float, float] | None = None, clearance: float = 0.02) -> PrimitiveResult:
+def place(world: "SimWorld", pixel: tuple[float, float] | None = None, clearance: float = 0.01) -> PrimitiveResult:
     """Carry the held object over the container seen through `pixel`, lower it, open, retract."""
     robot = world.robot
     held = robot.holding()
