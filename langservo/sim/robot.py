@@ -6,10 +6,12 @@ motors holding them there) and runs the physics steps for that time, so objects,
 object, doors and particles move under real physics while the arm follows exactly.
 
 Grasping (documented choice): `close_gripper` drives the fingers closed with a force until they
-stall; if an object link is then touched by both fingers (or by one finger while the gripper
-stalled open by more than 3 mm), a fixed constraint between the hand and that link is created at
-their current relative pose, so the object is held rigidly until `open_gripper` removes it. The
-friction of the fingers alone would let light objects slip under the kinematic arm.
+stall; then a fixed constraint between the hand and one touched object link is created at their
+current relative pose, so the object is held rigidly until `open_gripper` removes it. The link is
+one pinched by both fingers (contact normals within ~78 deg of the closing axis), preferring the
+primitive's target; the target also counts when both fingers touch it at all with the gripper not
+shut, or one finger pinches it while the gripper stalled > 3 mm open. Finger friction alone would
+let light objects slip under the kinematic arm. The robot does not collide with the table.
 """
 
 from __future__ import annotations
