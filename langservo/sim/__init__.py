@@ -52,7 +52,7 @@ axes (x right, y down, z forward). Segmentation values: objectId + ((linkIndex +
 
 Robot (`SimRobot`, config `SimRobotConfig`): Cartesian velocity in the camera frame (or "tool"
 frame at the gripper point) over configurable axes (default ("vx","vy","vz","wz")), or joint
-velocities of the 7 arm joints. Kinematic arm (IK + resetJointState per 1/30 s sub-step, real
+velocities of the 7 arm joints. Kinematic arm (IK + resetJointState per 1/20 s sub-step, real
 physics for everything else). Grasps: after the fingers close and stall, a fixed constraint between the
 hand and the link that both fingers pinch (contact normals along the closing axis; the primitive's
 target preferred) holds the object until the gripper opens.
