@@ -27,16 +27,19 @@ from langservo.segmentation.tokenizer import build_clip_tokenizer
 PROMPTS = ["the yellow lemon", "the red mug", "the handle of the mug", "the blue bowl"]
 
 
-def timed(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
-    """Median wall time of fn() in milliseconds after warm-up calls."""
+def interleaved(fns: dict[str, Callable[[], object]], repeats: int, warmup: int = 1) -> dict[str, float]:
+    """Median wall time (ms) of each callable, running them round-robin so that load from other
+    processes on a shared machine hits every measurement alike (the ratios stay comparable)."""
     for _ in range(warmup):
-        fn()
-    times = []
+        for fn in fns.values():
+            fn()
+    times: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times)
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append((time.perf_counter() - t0) * 1e3)
+    return {name: statistics.median(ts) for name, ts in times.items()}
 
 
 def test_image(size: int = 336, seed: int = 0) -> np.ndarray:
@@ -57,8 +60,9 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
     return 1.0 if union == 0 else float(np.logical_and(a, b).sum() / union)
 
 
-def clipseg_peer(repeats: int, dtype: torch.dtype | None) -> float:
-    """CLIPSegForImageSegmentation, ViT-B/16 sizes, random weights, 352 px, conditional embedding given."""
+def clipseg_peer(dtype: torch.dtype | None) -> Callable[[], object]:
+    """CLIPSegForImageSegmentation, ViT-B/16 sizes, random weights, 352 px, conditional embedding given
+    (text cached, as in our predictor). Returns one inference call."""
     from transformers import CLIPSegConfig, CLIPSegForImageSegmentation
 
     vision = dict(VIT_B16_CLIP_CONFIG["vision_config"])
@@ -73,7 +77,22 @@ def clipseg_peer(repeats: int, dtype: torch.dtype | None) -> float:
         with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=dtype is not None):
             model(pixel_values=x, conditional_embeddings=cond, interpolate_pos_encoding=True)
 
-    return timed(run, repeats)
+    return run
+
+
+def builtin_iou() -> float | None:
+    """fp32 vs bf16 mask IoU at 0.5 of the trained built-in model on the test image, if installed."""
+    from langservo.segmentation import load_model
+    from langservo.segmentation.loading import BuiltinModelMissingError
+
+    try:
+        m32, m16 = load_model(None), load_model(None)
+    except BuiltinModelMissingError:
+        return None
+    image = test_image(m32.config.image_size)
+    a = SegmentationPredictor(m32, dtype=None).predict(image, PROMPTS) > 0.5
+    b = SegmentationPredictor(m16, dtype=torch.bfloat16).predict(image, PROMPTS) > 0.5
+    return min(iou(x, y) for x, y in zip(a, b))
 
 
 def main() -> int:
@@ -91,30 +110,51 @@ def main() -> int:
     cfg = CLIPU2NetConfig(clip_config=copy.deepcopy(VIT_B16_CLIP_CONFIG))
     model = CLIPU2Net(cfg, tokenizer=tokenizer).eval()
     image = test_image(cfg.image_size)
-    fp32 = SegmentationPredictor(model, dtype=None)
-    bf16 = SegmentationPredictor(model, dtype=torch.bfloat16)
+    fp32 = SegmentationPredictor(copy.deepcopy(model), dtype=None)
+    bf16 = SegmentationPredictor(model, dtype=torch.bfloat16)  # stores the frozen backbone in bf16
     r = args.repeats
 
     res: dict[str, float | int | str] = {}
-    # End to end per frame: preprocessing, vision encoder, fusion + decoder, resize; text embeddings cached.
-    res["fp32_ms"] = timed(lambda: fp32.predict(image, PROMPTS[:1]), r)
-    res["bf16_ms"] = timed(lambda: bf16.predict(image, PROMPTS[:1]), r)
-    res["bf16_over_fp32"] = res["bf16_ms"] / res["fp32_ms"]
-    m32 = fp32.predict(image, PROMPTS) > 0.5
-    m16 = bf16.predict(image, PROMPTS) > 0.5
-    res["bf16_mask_iou"] = min(iou(a, b) for a, b in zip(m32, m16))
-    res["mask_fraction"] = float(m32.mean())  # how much of the image the random model marks (context for IoU)
+    p32, p16 = fp32.predict(image, PROMPTS), bf16.predict(image, PROMPTS)
+    res["bf16_max_abs_diff"] = float(np.abs(p32 - p16).max())
+    # A random model marks almost nothing above 0.5 and what it marks sits at the threshold, so the IoU
+    # at 0.5 is unstable; the IoU at each fp32 map's median is the balanced version of the same check.
+    res["random_mask_fraction"] = float((p32 > 0.5).mean())
+    res["random_iou_t05"] = min(iou(a > 0.5, b > 0.5) for a, b in zip(p32, p16))
+    res["random_iou_median"] = min(iou(a > np.median(a), b > np.median(a)) for a, b in zip(p32, p16))
+    res["bf16_mask_iou"], res["bf16_mask_iou_source"] = res["random_iou_t05"], "random ViT-B/16, threshold 0.5"
+    builtin = builtin_iou()
+    if builtin is not None:
+        res["bf16_mask_iou"], res["bf16_mask_iou_source"] = builtin, "built-in model, threshold 0.5"
 
     px = bf16.preprocess(image)
     text = bf16.text_embeddings(PROMPTS[:1])
+
+    def vision() -> None:
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
+            model.encode_image(px)
+
     with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
-        res["vision_ms"] = timed(lambda: model.encode_image(px), r)
         visual = model.encode_image(px)
-        res["decoder_ms"] = timed(lambda: model.decode(visual, text), r)
-    for k in (1, 2, 4):
-        res[f"k{k}_ms"] = timed(lambda k=k: bf16.predict(image, PROMPTS[:k]), r)
+
+    def decoder() -> None:
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
+            model.decode(visual, text)
+
+    # End to end per frame: preprocessing, vision encoder, fusion + decoder, resize; text embeddings cached.
+    fns: dict[str, Callable[[], object]] = {
+        "fp32_ms": lambda: fp32.predict(image, PROMPTS[:1]),
+        "bf16_ms": lambda: bf16.predict(image, PROMPTS[:1]),
+        "vision_ms": vision,
+        "decoder_ms": decoder,
+        "k2_ms": lambda: bf16.predict(image, PROMPTS[:2]),
+        "k4_ms": lambda: bf16.predict(image, PROMPTS[:4]),
+        "clipseg_ms": clipseg_peer(torch.bfloat16),
+    }
+    res.update(interleaved(fns, r))
+    res["k1_ms"] = res["bf16_ms"]  # the same measurement: one prompt, bf16, end to end
+    res["bf16_over_fp32"] = res["bf16_ms"] / res["fp32_ms"]
     res["k4_over_k1"] = res["k4_ms"] / res["k1_ms"]
-    res["clipseg_ms"] = clipseg_peer(r, torch.bfloat16)
     res["clipseg_precision"] = "bf16"
     res["trainable_params"] = model.parameter_summary()["trainable_params"]
     res["image_size"] = cfg.image_size
@@ -130,7 +170,9 @@ def main() -> int:
         print(f"  fusion + decoder (bf16)   {res['decoder_ms']:8.1f} ms")
         print(f"  end to end fp32           {res['fp32_ms']:8.1f} ms")
         print(f"  end to end bf16           {res['bf16_ms']:8.1f} ms  ({res['bf16_over_fp32']:.2f}x fp32; target <= 0.5)")
-        print(f"  bf16 vs fp32 mask IoU     {res['bf16_mask_iou']:8.3f}     (target >= 0.95)")
+        print(f"  bf16 vs fp32 mask IoU     {res['bf16_mask_iou']:8.3f}     (target >= 0.95; {res['bf16_mask_iou_source']})")
+        print(f"    random model: IoU@0.5 {res['random_iou_t05']:.3f} (marks {100 * res['random_mask_fraction']:.2f}% "
+              f"of pixels), IoU@median {res['random_iou_median']:.3f}, max |p32 - p16| {res['bf16_max_abs_diff']:.4f}")
         print(f"  K=1 / 2 / 4 prompts bf16  {res['k1_ms']:.1f} / {res['k2_ms']:.1f} / {res['k4_ms']:.1f} ms "
               f"({res['k4_over_k1']:.2f}x; target <= 1.6)")
         print(f"  CLIPSeg peer @ 352 bf16   {res['clipseg_ms']:8.1f} ms")

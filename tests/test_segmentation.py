@@ -304,9 +304,17 @@ def test_predictor_input_kinds(predictor: SegmentationPredictor, tmp_path: Path)
 
 
 def test_predictor_bf16(tiny_cfg: CLIPU2NetConfig) -> None:
-    maps = SegmentationPredictor(tiny_model(tiny_cfg), dtype=torch.bfloat16).predict(
-        np.zeros((16, 16, 3), np.uint8), ["a bowl", "the mug"])
+    image = np.random.default_rng(2).integers(0, 256, (16, 16, 3), dtype=np.uint8)
+    ref = SegmentationPredictor(tiny_model(tiny_cfg)).predict(image, ["a bowl", "the mug"])
+    model = tiny_model(tiny_cfg)
+    maps = SegmentationPredictor(model, dtype=torch.bfloat16).predict(image, ["a bowl", "the mug"])
     assert maps.shape == (2, 16, 16) and maps.dtype == np.float32 and np.isfinite(maps).all()
+    assert np.abs(maps - ref).max() < 0.05
+    # The frozen backbone is now stored in bf16; the model still runs without autocast, in fp32 outside it.
+    assert model.backbone.clip.vision_model.embeddings.patch_embedding.weight.dtype == torch.bfloat16
+    with torch.no_grad():
+        out = model(torch.randn(1, 3, SIZE, SIZE), model.encode_text(**model.tokenize(["a bowl"])))
+    assert out.logits.dtype == torch.float32
 
 
 @pytest.mark.parametrize(
@@ -333,3 +341,10 @@ def test_predictor_bad_inputs(predictor: SegmentationPredictor, tmp_path: Path, 
             image.write_bytes(b"this is not a png")
     with pytest.raises(error, match=match):
         predictor.predict(image, prompts)
+
+
+def test_missing_tokenizer_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, tiny_cfg: CLIPU2NetConfig) -> None:
+    monkeypatch.setattr(backbone_mod, "hub_reachable", lambda timeout_s=2.0: False)
+    model = tiny_model(dataclasses.replace(tiny_cfg, tokenizer="no-such-org/no-such-tokenizer"))
+    with pytest.raises(OSError, match="cannot load the CLIP tokenizer from 'no-such-org/no-such-tokenizer'"):
+        model.tokenize(["the lemon"])

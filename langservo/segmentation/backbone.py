@@ -128,7 +128,22 @@ class CLIPBackbone(nn.Module):
         """(K, T) token ids -> (K, text_dim) pooled, projected CLIP text embedding."""
         with torch.set_grad_enabled(torch.is_grad_enabled() and not self.cfg.freeze_backbone):
             out = self.clip.get_text_features(input_ids=input_ids, attention_mask=attention_mask)
-        return out.pooler_output if hasattr(out, "pooler_output") else out
+        emb = out.pooler_output if hasattr(out, "pooler_output") else out
+        return self._to_head_dtype(emb)
+
+    def _to_head_dtype(self, x: torch.Tensor) -> torch.Tensor:
+        # A backbone stored in bf16 (see SegmentationPredictor) still hands fp32 to the head outside autocast.
+        if x.dtype != torch.float32 and not torch.is_autocast_enabled(x.device.type):
+            return x.float()
+        return x
+
+    def cast_(self, dtype: torch.dtype) -> "CLIPBackbone":
+        """Store the (frozen) CLIP weights in ``dtype`` in place: under autocast this skips re-casting
+        ~86 M vision weights on every frame. Refused for a trainable backbone."""
+        if not self.cfg.freeze_backbone:
+            raise ValueError("only a frozen backbone can be stored in reduced precision")
+        self.clip.to(dtype)
+        return self
 
     def encode_image(self, pixel_values: torch.Tensor) -> VisualFeatures:
         """(B, 3, S, S) CLIP-normalised pixels -> VisualFeatures (patch tokens of the final and extract layers)."""
@@ -141,4 +156,5 @@ class CLIPBackbone(nn.Module):
             # hidden_states[0] is the embedding output, hidden_states[i] the output of block i (1-based).
             acts = tuple(out.hidden_states[i][:, 1:] for i in self.cfg.extract_layers)
             tokens = vision.post_layernorm(out.last_hidden_state[:, 1:])
-        return VisualFeatures(pixel_values=pixel_values, tokens=tokens, activations=acts, grid=(h, w))
+        acts = tuple(self._to_head_dtype(a) for a in acts)
+        return VisualFeatures(pixel_values=pixel_values, tokens=self._to_head_dtype(tokens), activations=acts, grid=(h, w))

@@ -25,6 +25,14 @@ OUTPUT_NAMES: tuple[str, ...] = ("fuse", "S1", "S2", "S3", "S4")
 TOKENIZER_FILES: tuple[str, ...] = ("vocab.json", "merges.txt", "tokenizer.json")
 
 
+def _checked(tokenizer: Any, source: str) -> Any:
+    """transformers v5 returns an empty tokenizer (special tokens only) when no vocabulary files are
+    found; treat that as not found."""
+    if len(tokenizer) <= 3:
+        raise OSError(f"no tokenizer vocabulary (vocab.json + merges.txt or tokenizer.json) at {source!r}")
+    return tokenizer
+
+
 @dataclass
 class CLIPU2NetOutput:
     """logits: (K, 5, S, S) float, channels [S_fuse, S1, S2, S3, S4]; active: which channels are distinct
@@ -84,9 +92,17 @@ class CLIPU2Net(nn.Module):
         if self._tokenizer is None:
             from transformers import CLIPTokenizer
 
+            from .backbone import hub_reachable
+
             source = self._tokenizer_dir or self.config.tokenizer_source
             try:
-                self._tokenizer = CLIPTokenizer.from_pretrained(source)
+                try:  # local folder or cache first: no network round trips when offline
+                    tok = _checked(CLIPTokenizer.from_pretrained(source, local_files_only=True), source)
+                except (OSError, ValueError):
+                    if os.path.isdir(source) or not hub_reachable():
+                        raise
+                    tok = _checked(CLIPTokenizer.from_pretrained(source), source)
+                self._tokenizer = tok
             except (OSError, ValueError) as exc:
                 raise OSError(
                     f"cannot load the CLIP tokenizer from {source!r} ({type(exc).__name__}). Pass a folder "

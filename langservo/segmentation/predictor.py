@@ -76,15 +76,23 @@ class SegmentationPredictor:
     """Run a CLIPU2Net on images of any size.
 
     dtype: torch.bfloat16 runs under autocast (fast on CPUs with AMX / on GPUs), None runs fp32.
+    cast_backbone: with a reduced dtype, store a frozen CLIP backbone in that dtype (changes ``model``
+        in place; False keeps it fp32 and pays a weight cast per frame).
     The image is encoded once for all K prompts; text embeddings are cached per prompt string.
     """
 
-    def __init__(self, model: CLIPU2Net, device: str | torch.device = "cpu", dtype: torch.dtype | None = None) -> None:
+    def __init__(self, model: CLIPU2Net, device: str | torch.device = "cpu", dtype: torch.dtype | None = None,
+                 cast_backbone: bool = True) -> None:
         if dtype not in (None, torch.float32, torch.bfloat16, torch.float16):
             raise ValueError(f"dtype must be None, torch.float32, torch.bfloat16 or torch.float16, not {dtype}")
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
         self.dtype = None if dtype == torch.float32 else dtype
+        if self.dtype is not None and cast_backbone and model.config.freeze_backbone:
+            # In place (documented): autocast would otherwise re-cast every frozen CLIP weight per frame,
+            # which costs more than the vision encoder's bf16 matmuls save. The model keeps working in
+            # fp32 afterwards (backbone outputs are returned as fp32 outside autocast).
+            model.backbone.cast_(self.dtype)
         self._text_cache: dict[str, torch.Tensor] = {}
         cfg = model.config
         self._mean = torch.tensor(cfg.image_mean, device=self.device).view(1, 3, 1, 1)
@@ -100,11 +108,16 @@ class SegmentationPredictor:
         self._text_cache.clear()
 
     def preprocess(self, rgb: np.ndarray) -> torch.Tensor:
-        """(H, W, 3) uint8 -> (1, 3, S, S) CLIP-normalised float32 (bilinear resize, aspect not kept)."""
+        """(H, W, 3) uint8 -> (1, 3, S, S) CLIP-normalised float32 (bilinear resize, aspect not kept).
+
+        The result is channels-last: the U2-Net convolutions then run in oneDNN's fast NHWC layout
+        (about 2x in fp32 and 4x in bf16 over NCHW on CPUs).
+        """
         s = self.model.config.image_size
         x = torch.from_numpy(rgb).to(self.device).permute(2, 0, 1)[None].float().div_(255.0)
         x = F.interpolate(x, size=(s, s), mode="bilinear", align_corners=False, antialias=True)
-        return (x - self._mean) / self._std
+        x = (x - self._mean) / self._std
+        return x.contiguous(memory_format=torch.channels_last)
 
     @torch.inference_mode()
     def text_embeddings(self, prompts: Sequence[str]) -> torch.Tensor:
