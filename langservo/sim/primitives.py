@@ -240,13 +240,29 @@ def pour(world: "SimWorld", pixel: tuple[float, float] | None = None, tilt: floa
     mouth = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2]])
     hand = robot.hand_pose()
     goal = np.array([hit.point[0], hit.point[1], hit.point[2] + height])
-    robot.move_hand_to(Pose(hand.R, hand.t + goal - mouth), duration=0.8)
+    # At most 0.15 m/s so that the pepper stays in the open bottle.
+    robot.move_hand_to(Pose(hand.R, hand.t + goal - mouth),
+                       duration=max(0.8, float(np.linalg.norm(goal - mouth)) / 0.15))
     hand = robot.hand_pose()
     # Tilt about a horizontal axis through the mouth: the fingers' closing axis, made horizontal.
     axis = hand.R[:, 1] - np.dot(hand.R[:, 1], [0, 0, 1]) * np.array([0, 0, 1.0])
     if np.linalg.norm(axis) < 1e-3:
         axis = np.cross([0, 0, 1.0], hand.R[:, 2])
     axis /= np.linalg.norm(axis)
+    # Tilt towards whichever side the arm reaches better (checked kinematically at 2/3 and full tilt).
+    q_now = robot.joint_positions()
+
+    def reach_error(sign: float) -> float:
+        err = 0.0
+        for frac in (2 / 3, 1.0):
+            Rt = Rotation.from_rotvec(axis * sign * tilt * frac).as_matrix()
+            _, dp, dr = robot.solve_ik(Pose(Rt @ hand.R, goal + Rt @ (hand.t - goal)), restarts=3)
+            err += dp + 0.05 * dr
+        robot.reset_joints(q_now)
+        return err
+
+    if reach_error(-1.0) < reach_error(1.0):
+        axis = -axis
     steps = 15
     for k in range(1, steps + 1):
         Rt = Rotation.from_rotvec(axis * tilt * k / steps).as_matrix()

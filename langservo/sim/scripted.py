@@ -87,7 +87,8 @@ def align_carried(world: "SimWorld", carried: "SceneObject", container: "SceneOb
     centre = (np.array(clo) + np.array(chi)) / 2
     hand = robot.hand_pose()
     goal = top + np.array([0, 0, height + (centre[2] - clo[2])])
-    robot.move_hand_to(Pose(hand.R, hand.t + goal - centre), duration=0.5)
+    # Slowly (<= 0.15 m/s): an open container's contents would fly out of a fast move.
+    robot.move_hand_to(Pose(hand.R, hand.t + goal - centre), duration=max(0.5, float(np.linalg.norm(goal - centre)) / 0.15))
     world.step_time(0.3)
     cam = robot.camera_pose()
     bottom = np.array([top[0], top[1], lo[2] + 0.01])
