@@ -76,13 +76,18 @@ def evaluate_saliency(predict: PredictFn, dataset: ReferringDataset, hce: bool =
     return acc.results()
 
 
-def predictor_fn(model: Any, device: str = "cpu", bf16: bool = True) -> PredictFn:
-    """Wrap a CLIPU2Net in the project's SegmentationPredictor."""
+def predictor_fn(model: Any, device: str = "cpu", bf16: bool = True, keep_weights: bool = False) -> PredictFn:
+    """Wrap a CLIPU2Net in the project's SegmentationPredictor.
+
+    keep_weights: leave the model's weights untouched (the predictor otherwise stores a frozen backbone in
+    bf16 in place); set it when the model is saved or trained further afterwards.
+    """
     import torch
 
     from langservo.segmentation import SegmentationPredictor
 
-    predictor = SegmentationPredictor(model, device=device, dtype=torch.bfloat16 if bf16 else None)
+    predictor = SegmentationPredictor(model, device=device, dtype=torch.bfloat16 if bf16 else None,
+                                      cast_backbone=not keep_weights)
     return lambda image, prompts: predictor.predict(image, list(prompts))
 
 

@@ -23,6 +23,7 @@ def _write_atomic(path: Path, text: str) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     with os.fdopen(fd, "w") as fh:
         fh.write(text)
+    os.chmod(tmp, 0o644)  # mkstemp makes 0600; these are package data files
     os.replace(tmp, path)
 
 
@@ -43,7 +44,7 @@ def evaluate_split(model: Any, config: TrainConfig, split: str, limit: int | Non
     was_training = model.training
     model.eval()
     try:
-        report = evaluate_dataset(predictor_fn(model, str(model.device)), spec.name, dataset, split,
+        report = evaluate_dataset(predictor_fn(model, str(model.device), keep_weights=True), spec.name, dataset, split,
                                   threshold=config.evaluation.threshold, limit=limit, progress=progress)
     finally:
         model.train(was_training)
