@@ -155,3 +155,8 @@ def test_cli_train_exports_a_loadable_model(sim_root, tmp_path):
     model = load_model(exp)
     assert model.config.image_size == 32 and len(model.tokenize(["the red box"])["input_ids"][0]) > 2
     assert main(["train", "--config", str(tmp_path / "missing.yaml")]) == 2
+    # a snapshot of the newest checkpoint, without training
+    assert main(["train", "--config", str(path), "--export-only", "--export-dir", str(tmp_path / "snap")]) == 0
+    snap = json.loads((tmp_path / "snap" / "metrics.json").read_text())
+    assert snap["train_step"] == 2 and snap["train_snapshot_of"].endswith("step-0000002")
+    assert "snapshot" in (tmp_path / "snap" / "MODEL_CARD.md").read_text()

@@ -22,6 +22,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--export-dir", default=None, help="override export_dir (model folder written at the end)")
     p.add_argument("--export", action="store_true",
                    help="export even if the run stopped before max_steps (e.g. on the time limit)")
+    p.add_argument("--export-only", action="store_true",
+                   help="do not train: export the newest checkpoint of out_dir (e.g. a snapshot of a run in progress)")
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (log lines only)")
     p.set_defaults(func=_train)
@@ -42,6 +44,8 @@ def _train(args: argparse.Namespace) -> int:
         print(f"train: bad config: {exc}", file=sys.stderr)
         return 2
     extra = suite_prompts() if config.data.name == "sim" else []
+    if args.export_only:
+        return _export_only(config)
     try:
         result = train(config, device=args.device, extra_corpus=extra)
     except (FileNotFoundError, ValueError) as exc:
@@ -68,6 +72,42 @@ def _train(args: argparse.Namespace) -> int:
         metrics = export_model(result.model, config, config.export_dir, info, progress=config.progress)
         shown = {k: v for k, v in metrics.items() if k.startswith("test_")}
         print(json.dumps({"exported": config.export_dir, **shown}), flush=True)
+    return 0
+
+
+def _export_only(config) -> int:
+    """Export the newest checkpoint without training (it is copied first: the run may prune it meanwhile)."""
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    import safetensors.torch
+
+    from langservo.training import checkpoint as ckpt
+    from langservo.training.export import export_model
+    from langservo.training.model_factory import build_model
+
+    if not config.export_dir:
+        print("train: --export-only needs export_dir (config or --export-dir)", file=sys.stderr)
+        return 2
+    folder = ckpt.latest_checkpoint(config.out_dir)
+    if folder is None:
+        print(f"train: no checkpoint in {config.out_dir}", file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = Path(tmp) / folder.name
+        shutil.copytree(folder, copy)
+        state = json.loads((copy / "state.json").read_text())
+        model = build_model(config.model, None, config.out_dir)  # the run's tokenizer
+        safetensors.torch.load_model(model, str(copy / "model.safetensors"))
+    info = {"step": state["step"], "samples_seen": state["samples_seen"], "elapsed_s": round(state["elapsed_s"], 1),
+            "images_per_s": round(state["samples_seen"] / max(state["elapsed_s"], 1e-9), 2), "final_loss": None,
+            "precision": config.precision if config.precision != "auto" else "bf16", "device": "cpu",
+            "hardware": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+            "stopped_early": state["step"] < config.max_steps, "snapshot_of": str(folder)}
+    metrics = export_model(model, config, config.export_dir, info, progress=config.progress)
+    print(json.dumps({"exported": config.export_dir, "step": state["step"],
+                      **{k: v for k, v in metrics.items() if k.startswith("test_")}}), flush=True)
     return 0
 
 

@@ -129,7 +129,9 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
         f"- final training loss {_fmt(metrics, 'train_final_loss', '{:.4f}')}",
         "- reproduce: `langservo datagen` with the settings in the data folder's index.json, then "
         "`langservo train --config configs/builtin.yaml` (resumable: run it again after an interruption)",
-        "",
+        *([f"- **snapshot**: exported from checkpoint `{Path(metrics['train_snapshot_of']).name}` of a run still in "
+           f"progress ({metrics.get('train_step')} of {config.max_steps} steps); the finished run replaces it", ""]
+          if metrics.get("train_snapshot_of") else [""]),
         "## Results (held-out simulated test split: new scenes; threshold 0.5)",
         "",
         "| split | mIoU | cIoU | mIoU objects | mIoU parts | part->whole-object IoU | part leak | negative FP |",

@@ -21,8 +21,8 @@ def build_model(spec: ModelSpec, corpus: Iterable[str] | None = None, work_dir: 
     tokenizer = None
     tokenizer_dir = spec.tokenizer
     if spec.build_tokenizer:
-        if corpus is None or work_dir is None:
-            raise ValueError("build_tokenizer needs a corpus of phrases and a work folder")
+        if work_dir is None:
+            raise ValueError("build_tokenizer needs a work folder")
         from langservo.segmentation.tokenizer import build_clip_tokenizer
 
         tokenizer_dir = str(Path(work_dir) / "tokenizer")
@@ -30,6 +30,8 @@ def build_model(spec: ModelSpec, corpus: Iterable[str] | None = None, work_dir: 
             from transformers import CLIPTokenizer
 
             tokenizer = CLIPTokenizer.from_pretrained(tokenizer_dir)
+        elif corpus is None:
+            raise ValueError(f"no tokenizer in {tokenizer_dir} and no corpus of phrases to build one from")
         else:
             tokenizer = build_clip_tokenizer(list(corpus), tokenizer_dir, vocab_size=spec.tokenizer_vocab_size)
 
