@@ -45,6 +45,11 @@ class TaskEnvironment(Protocol):
     Pixels passed to primitives are image coordinates (u, v) in the current camera image where the
     servo stage aligned things (None: the gripper's heuristic point (W/2, 4H/5)); a primitive turns
     that image alignment into a 3-D motion.
+
+    Optional: `self_mask() -> (H, W) bool` of the robot's own gripper/hand pixels in the last image
+    (static in an eye-in-hand view; a real arm can use a calibration image). The runner then counts
+    target pixels hidden behind the fingers inside the target's outline as target (see
+    `runner.fill_occluded`).
     """
 
     @property
@@ -165,6 +170,14 @@ class SimTaskEnvironment:
 
     def describe(self) -> dict[str, Any]:
         return dict(self._start)
+
+    def self_mask(self) -> np.ndarray:
+        """(H, W) bool pixels of the arm itself (fingers, hand) in the last frame: the robot's
+        self-model, not an object pose."""
+        if self._obs is None:
+            self.camera_image()
+        seg = self._obs.seg
+        return (seg >= 0) & ((seg & 0xFFFFFF) == self.world.robot.body)
 
     # --- ground truth for oracle / classical perception -------------------------------------------
     def mask(self, phrase: str) -> np.ndarray:

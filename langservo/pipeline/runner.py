@@ -85,7 +85,13 @@ class TaskRunConfig:
     rotation_axis: str = ROTATION_AXIS
     features: FeatureConfig = FeatureConfig()
     check_holding: bool = True
-    fill_occlusion: bool = True  # place stage: carried-object pixels inside the target's hull count as target
+    fill_occlusion: bool = True  # pixels of the arm / carried object inside the target's hull count as target
+    # A par error needs a line; a region this round (major/minor eigenvalue ratio) has no reliable
+    # direction (its PCA axis turns with every change of view), so its par rows count as satisfied.
+    min_par_elongation: float = 1.5
+    # Place stage: when the target vanishes behind the carried object (last seen touching it, less
+    # than the carried object's radius away), the two are aligned along the camera ray.
+    hidden_counts_as_aligned: bool = True
 
     def __post_init__(self) -> None:
         for name in ("tolerance_px", "tolerance_sine", "explore_linear", "explore_angular", "max_step_linear",
@@ -140,6 +146,7 @@ class StageResult:
     primitive: PrimitiveOutcome | None = None
     pixel: tuple[float, float] | None = None
     duration_s: float = 0.0
+    note: str = ""
 
     @property
     def parts(self) -> list[tuple[ConstraintSpec, slice]]:
@@ -171,6 +178,7 @@ class StageResult:
             "primitive": None if self.primitive is None else self.primitive.to_dict(),
             "pixel": None if self.pixel is None else [round(float(x), 2) for x in self.pixel],
             "duration_s": round(self.duration_s, 3),
+            "note": self.note,
         }
 
 
@@ -255,9 +263,40 @@ class _Stage:
         self.fill_occlusion = fill_occlusion
         self.threshold = interaction.feature_config.threshold
         self.carried_mask: np.ndarray | None = None  # static in the eye-in-hand view, kept from frame 1
+        self.self_mask: np.ndarray | None = None  # the arm's own pixels, static too
+        self.min_par_elongation = 0.0
+        self.hidden_counts_as_aligned = False
+        self.hidden_frames = 0  # frames where the target was hidden behind the carried object
         self.last_image: np.ndarray | None = None
         self.last_maps: dict[str, np.ndarray] = {}
         self.last_error: StackedError | None = None
+        self._last_target_mask: np.ndarray | None = None
+
+    def _round_target_par(self, err: StackedError) -> StackedError:
+        """Zero the par rows when the target region is too round to have a direction."""
+        target = self.interaction.target
+        if target is None or target.lost or not target.elongation < self.min_par_elongation:
+            return err
+        vector = err.vector.copy()
+        for spec, sl in err.parts:
+            if spec.kind == "par" and spec.target == "target":
+                vector[sl] = 0.0
+        return StackedError(vector=vector, parts=err.parts, units=err.units, labels=err.labels)
+
+    def _hidden_behind_carried(self) -> bool:
+        """Was the target last seen touching the carried object, within its radius of alignment?"""
+        if not self.hidden_counts_as_aligned or self.carried_mask is None or self._last_target_mask is None:
+            return False
+        if self.last_error is None:
+            return False
+        import cv2
+
+        near = cv2.dilate(self.carried_mask.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+        if not (near & self._last_target_mask).any():
+            return False
+        radius = float(np.sqrt(self.carried_mask.sum() / np.pi))
+        p2p = [self.last_error.vector[sl] for spec, sl in self.last_error.parts if spec.kind == "p2p"]
+        return bool(p2p) and float(np.linalg.norm(p2p[0])) <= radius
 
     def measure(self) -> np.ndarray | None:
         image = self.env.camera_image()
@@ -267,18 +306,35 @@ class _Stage:
         maps = self.perception.saliency(image, [self.prompts[s] for s in sources])
         self.last_image = image
         self.last_maps = {s: maps[k] for k, s in enumerate(sources)}
+        if self.fill_occlusion and self.self_mask is None:
+            self_mask = getattr(self.env, "self_mask", None)
+            if self_mask is not None:
+                self.self_mask = np.asarray(self_mask(), dtype=bool)
+        if isinstance(inter, ObjectObjectInteraction) and "carried" in self.last_maps:
+            self.carried_mask = self.last_maps["carried"] >= self.threshold
+        if self.fill_occlusion:
+            occluder = self.self_mask
+            if self.carried_mask is not None:
+                occluder = self.carried_mask if occluder is None else (occluder | self.carried_mask)
+            if occluder is not None:
+                self.last_maps["target"] = fill_occluded(self.last_maps["target"], occluder, self.threshold)
         if isinstance(inter, ObjectObjectInteraction):
-            if "carried" in self.last_maps:
-                self.carried_mask = self.last_maps["carried"] >= self.threshold
-            target = self.last_maps["target"]
-            if self.fill_occlusion and self.carried_mask is not None:
-                target = fill_occluded(target, self.carried_mask, self.threshold)
-                self.last_maps["target"] = target
-            err = inter.errors(target, self.last_maps.get("carried"))
+            err = inter.errors(self.last_maps["target"], self.last_maps.get("carried"))
         else:
             err = inter.errors(self.last_maps["target"])
-        self.last_error = err
-        return None if err is None else err.vector
+        if err is not None:
+            err = self._round_target_par(err)
+            self._last_target_mask = self.last_maps["target"] >= self.threshold
+            self.hidden_frames = 0
+            self.last_error = err
+            return err.vector
+        if isinstance(inter, ObjectObjectInteraction) and self._hidden_behind_carried():
+            # Aligned along the camera ray: report zero error (the stage converges, the primitive
+            # lowers the object onto what lies behind it). The last measured error stays on record.
+            self.hidden_frames += 1
+            return np.zeros(inter.dim)
+        self.last_error = None
+        return None
 
     def step(self, record: StepRecord) -> None:
         if self.on_step is None or self.last_image is None:
@@ -428,8 +484,12 @@ def _run_stage(stage: StageResult, env: TaskEnvironment, perception: Perception,
     # interface would mark the new target.
     perception.reset()
     runner = _Stage(stage.name, env, perception, inter, stage.prompts, on_step, config.fill_occlusion)
+    runner.min_par_elongation = config.min_par_elongation
+    runner.hidden_counts_as_aligned = config.hidden_counts_as_aligned
     try:
         stage.servo = _servo(runner, env.robot, stage.axes, config, stage.tolerance)
+        if runner.hidden_frames:
+            stage.note = "the target ended hidden behind the carried object (taken as aligned)"
         if not stage.servo.converged:
             raise _AttemptFailed(stage.name, f"{stage.name} stage: servo {stage.servo.reason} after "
                                              f"{stage.servo.iterations} iterations")
