@@ -65,3 +65,26 @@ def test_suite_resumes_without_redoing_finished_attempts(tmp_path):
     assert set(suite["modes"]["oracle"]["tasks"]) == {"rg01", "po03"}
     # a third run has nothing left to do
     assert run_suite(config, log=lines.append)["targets_run"] == {"oracle": 2} and len(lines) == 2
+
+
+def _fake_run(folder, mode, successes):
+    from langservo.pipeline.results import write_json_atomic
+
+    records = [{"task": t, "perception": mode, "attempt": i + 1, "success": ok, "reason": "r"}
+               for t, oks in successes.items() for i, ok in enumerate(oks)]
+    write_json_atomic(folder / "results.json", records)
+    return folder
+
+
+def test_merge_runs_builds_one_table_and_refuses_double_modes(tmp_path):
+    from langservo.pipeline.suite import merge_runs
+
+    a = _fake_run(tmp_path / "a", "oracle", {"rg01": [True], "rg02": [False, True]})
+    b = _fake_run(tmp_path / "b", "classical", {"rg01": [False, False, False]})
+    paths = merge_runs([a, b], tmp_path / "out")
+    suite = json.loads(paths["json"].read_text())
+    assert suite["modes"]["oracle"]["average_success"] == pytest.approx(0.75)
+    assert suite["modes"]["classical"]["average_success"] == 0.0
+    assert len(json.loads((tmp_path / "out" / "results.json").read_text())) == 6
+    with pytest.raises(ValueError, match="both"):
+        merge_runs([a, a], tmp_path / "out2")

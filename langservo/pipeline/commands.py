@@ -182,8 +182,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 # --- suite -----------------------------------------------------------------------------------
 def _cmd_suite(args: argparse.Namespace) -> int:
     from langservo.pipeline.frontends import PerceptionSetupError
-    from langservo.pipeline.suite import SuiteConfig, run_suite
+    from langservo.pipeline.suite import SuiteConfig, merge_runs, run_suite
 
+    if args.merge:
+        try:
+            paths = merge_runs([Path(d) for d in args.merge], Path(args.out))
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(json.dumps({k: str(v) for k, v in paths.items()}))
+        return 0
     tasks = tuple(t for chunk in (args.tasks or []) for t in chunk.split(",") if t)
     try:
         config = SuiteConfig(perceptions=tuple(args.perception or ["oracle"]), tasks=tasks, attempts=args.attempts,
@@ -265,6 +273,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     u.add_argument("--out", metavar="DIR", default=str(Path("docs") / "results" / "runs" / "latest"),
                    help="output folder (default docs/results/runs/latest)")
     u.add_argument("--video", action="store_true", help="write a video per attempt under OUT/videos/")
+    u.add_argument("--merge", nargs="+", metavar="RUN_DIR",
+                   help="run nothing: merge the results.json of these runs (one per mode) into OUT's table")
     _common(u, None)
     u.add_argument("--planner", choices=("rules", "table", "llm"), default="rules",
                    help="rules: plan from the task text (default); table: the table's constraints; "

@@ -225,15 +225,18 @@ def _grasp_prompt(plan: Plan) -> str:
     return plan.prompts.carried or plan.prompts.target
 
 
-def _on_segment(point: np.ndarray, f: SaliencyFeatures) -> np.ndarray:
-    """`point` projected onto the line of `f`, kept between its endpoints (on the region)."""
+def _on_segment(point: np.ndarray, f: SaliencyFeatures, inner: float = 0.8) -> np.ndarray:
+    """`point` projected onto the line of `f`, kept on the central `inner` part of its endpoint
+    segment: the endpoints lie 2 sigma out, past the ends of a uniform bar (+-0.58 of its length),
+    so the central 80% stays on the region."""
     foot = project_onto_line(point, f.line)
     a, b = f.endpoints
     d = b - a
     n2 = float(d @ d)
     if n2 < 1e-9:
         return np.asarray(f.point, dtype=float)
-    t = float(np.clip((foot - a) @ d / n2, 0.0, 1.0))
+    margin = (1.0 - inner) / 2
+    t = float(np.clip((foot - a) @ d / n2, margin, 1.0 - margin))
     return a + t * d
 
 

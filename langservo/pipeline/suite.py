@@ -173,6 +173,41 @@ def run_suite(config: SuiteConfig, log: Callable[[str], None] = print,
             "targets_run": {m: d["targets_run"] for m, d in summary["modes"].items()}}
 
 
+def merge_runs(run_dirs: Sequence[Path], out_dir: Path, meta: dict[str, Any] | None = None) -> dict[str, Path]:
+    """One table from several runs (e.g. one folder per perception mode): their attempts are
+    collected into `out_dir/results.json` and `out_dir/suite.{md,json,png}` are written.
+
+    A mode that appears in more than one run is refused (its attempts would be counted twice).
+    """
+    out_dir = Path(out_dir)
+    records: list[dict[str, Any]] = []
+    seen: dict[str, Path] = {}
+    runs_meta: dict[str, Any] = {}
+    for d in run_dirs:
+        log = AttemptLog(Path(d) / "results.json")
+        if not log.records:
+            raise ValueError(f"{d} has no attempts (no results.json or an empty one)")
+        for mode in log.perceptions():
+            if mode in seen:
+                raise ValueError(f"perception {mode!r} is in both {seen[mode]} and {d}; merge one run per mode")
+            seen[mode] = Path(d)
+        records.extend(log.records)
+        summary_path = Path(d) / "suite.json"
+        if summary_path.is_file():
+            import json
+
+            runs_meta[str(d)] = json.loads(summary_path.read_text(encoding="utf-8")).get("meta", {})
+    merged = AttemptLog(out_dir / "results.json")
+    merged.records = []
+    for r in records:
+        merged.records.append(r)
+    from langservo.pipeline.results import write_json_atomic
+
+    write_json_atomic(merged.path, merged.records)
+    return write_report(merged, out_dir, planner_row_acc=planner_row_accuracy(),
+                        meta={**(meta or {}), "runs": runs_meta})
+
+
 def _meta(config: SuiteConfig) -> dict[str, Any]:
     import subprocess
 
