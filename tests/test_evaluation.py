@@ -48,7 +48,9 @@ def test_saliency_metrics_perfect_and_inverted():
     wrong.add((~gt).astype(np.float32), gt)
     p, w = perfect.results(), wrong.results()
     assert p["mae"] == 0.0 and p["s_measure"] == pytest.approx(1.0) and p["max_f"] == pytest.approx(1.0, abs=2e-3)
-    assert p["weighted_f"] == pytest.approx(1.0, abs=2e-3) and p["max_e"] == pytest.approx(1.0, abs=2e-3) and p["hce"] == 0.0
+    # py_sod_metrics' F/E curves can exceed 1 by ~1e-3 (its EPS and 256-level thresholds)
+    assert p["weighted_f"] == pytest.approx(1.0, abs=2e-3) and p["max_e"] == pytest.approx(1.0, abs=2e-3)
+    assert p["hce"] == 0.0
     assert w["mae"] == pytest.approx(1.0) and w["s_measure"] < 0.1 and "hce" not in w
     with pytest.raises(ValueError):
         SaliencyMetrics().results()
