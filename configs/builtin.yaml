@@ -24,7 +24,7 @@ evaluation:
 out_dir: runs/builtin
 export_dir: langservo/segmentation/builtin
 export_on_stop: true
-max_steps: 700
+max_steps: 900
 max_minutes: 88
 batch_size: 32
 micro_batch_size: 16
