@@ -129,6 +129,7 @@ def run_suite(config: SuiteConfig, log: Callable[[str], None] = print,
     factories = {m: PerceptionFactory(m, config.model_dir, config.dtype).prepare() for m in config.perceptions}
     own_world = world is None
     world = world or make_sim_world(config.image_size, config.seed)
+    meta = _meta(config)  # the commit that runs now (the tree may move on during a long run)
     try:
         acc = planner_row_accuracy()
         for row in config.rows():
@@ -154,20 +155,22 @@ def run_suite(config: SuiteConfig, log: Callable[[str], None] = print,
                     if recorder is not None:
                         written = recorder.write()
                         video = None if written is None else str(written)
-                    attempts_log.append(attempt_record(row, mode, attempt, seed, result, facts, config.planner, video))
+                    record = attempt_record(row, mode, attempt, seed, result, facts, config.planner, video)
+                    record["commit"] = meta["commit"]
+                    attempts_log.append(record)
                     log(f"{row.id:5s} {mode:9s} attempt {attempt}: {'success' if result.success else 'FAIL'} "
                         f"- {result.reason} ({time.perf_counter() - t0:.1f} s, "
                         f"{', '.join(f'{s.name} {s.iterations} it' for s in result.stages)})")
                     if result.success:
                         break
-            write_report(attempts_log, out, planner_row_acc=acc, meta=_meta(config))
-        paths = write_report(attempts_log, out, planner_row_acc=acc, meta=_meta(config))
+            write_report(attempts_log, out, planner_row_acc=acc, meta=_run_meta(attempts_log, meta))
+        paths = write_report(attempts_log, out, planner_row_acc=acc, meta=_run_meta(attempts_log, meta))
     finally:
         if own_world:
             world.close()
     from langservo.pipeline.report import summarize
 
-    summary = summarize(attempts_log, planner_row_acc=acc, meta=_meta(config))
+    summary = summarize(attempts_log, planner_row_acc=acc, meta=meta)
     return {"paths": {k: str(v) for k, v in paths.items()},
             "average_success": {m: d["average_success"] for m, d in summary["modes"].items()},
             "targets_run": {m: d["targets_run"] for m, d in summary["modes"].items()}}
@@ -208,12 +211,23 @@ def merge_runs(run_dirs: Sequence[Path], out_dir: Path, meta: dict[str, Any] | N
                         meta={**(meta or {}), "runs": runs_meta})
 
 
+def _run_meta(log: AttemptLog, meta: dict[str, Any]) -> dict[str, Any]:
+    """`meta` plus the commits the logged attempts came from (a resumed run may span several)."""
+    commits = sorted({str(r.get("commit")) for r in log.records if r.get("commit")})
+    return {**meta, "attempt_commits": commits}
+
+
 def _meta(config: SuiteConfig) -> dict[str, Any]:
     import subprocess
 
     try:
+        where = Path(__file__).resolve().parent
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                timeout=5, cwd=Path(__file__).resolve().parent).stdout.strip() or None
+                                timeout=5, cwd=where).stdout.strip() or None
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "langservo"], capture_output=True,
+                               text=True, timeout=5, cwd=where).stdout.strip()
+        if commit and dirty:
+            commit += "+uncommitted"
     except (OSError, subprocess.SubprocessError):
         commit = None
     return {"image_size": config.image_size, "attempts": config.attempts, "seed": config.seed,
