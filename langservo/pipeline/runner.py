@@ -89,6 +89,10 @@ class TaskRunConfig:
     # A par error needs a line; a region this round (major/minor eigenvalue ratio) has no reliable
     # direction (its PCA axis turns with every change of view), so its par rows count as satisfied.
     min_par_elongation: float = 1.5
+    # The par error sin(theta) of two undirected lines has no slope at 90 deg and flips sign there
+    # from frame to frame (a pen lying across the fingers never turns); servo the angle theta instead,
+    # continued across +-90 deg from the previous frame. Near the goal theta ~ sin(theta).
+    par_as_angle: bool = True
     # Place stage: when the target vanishes behind the carried object (last seen touching it, less
     # than the carried object's radius away), the two are aligned along the camera ray.
     hidden_counts_as_aligned: bool = True
@@ -274,6 +278,30 @@ class _Stage:
         self.last_maps: dict[str, np.ndarray] = {}
         self.last_error: StackedError | None = None
         self._last_target_mask: np.ndarray | None = None
+        self.par_as_angle = False
+        self._par_prev: dict[int, float] = {}
+
+    def _par_angles(self, err: StackedError) -> StackedError:
+        """Par rows as angles (rad), unwrapped against the previous frame."""
+        vector = err.vector.copy()
+        changed = False
+        for spec, sl in err.parts:
+            if spec.kind != "par":
+                continue
+            i = sl.start
+            theta = float(np.arcsin(np.clip(vector[i], -1.0, 1.0)))
+            prev = self._par_prev.get(i)
+            # Continue across the +-90 deg seam only (lines within 30 deg of perpendicular on both
+            # frames); elsewhere theta stays in [-90, 90] deg so that it never winds up.
+            if prev is not None and abs(prev) > np.pi / 3 and abs(theta) > np.pi / 3 and prev * theta < 0:
+                theta += np.pi if prev > theta else -np.pi
+            theta = float(np.clip(theta, -2 * np.pi / 3, 2 * np.pi / 3))
+            self._par_prev[i] = theta
+            vector[i] = theta
+            changed = True
+        if not changed:
+            return err
+        return StackedError(vector=vector, parts=err.parts, units=err.units, labels=err.labels)
 
     def _round_target_par(self, err: StackedError) -> StackedError:
         """Zero the par rows when the target region is too round to have a direction."""
@@ -327,6 +355,8 @@ class _Stage:
             err = inter.errors(self.last_maps["target"])
         if err is not None:
             err = self._round_target_par(err)
+            if self.par_as_angle:
+                err = self._par_angles(err)
             self._last_target_mask = self.last_maps["target"] >= self.threshold
             self.hidden_frames = 0
             self.last_error = err
@@ -488,6 +518,7 @@ def _run_stage(stage: StageResult, env: TaskEnvironment, perception: Perception,
     perception.reset()
     runner = _Stage(stage.name, env, perception, inter, stage.prompts, on_step, config.fill_occlusion)
     runner.min_par_elongation = config.min_par_elongation
+    runner.par_as_angle = config.par_as_angle
     runner.hidden_counts_as_aligned = config.hidden_counts_as_aligned
     try:
         stage.servo = _servo(runner, env.robot, stage.axes, config, stage.tolerance)

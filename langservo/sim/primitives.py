@@ -54,6 +54,7 @@ def cast_pixel(world: "SimWorld", pixel: tuple[float, float] | None, exclude: It
     d = cam.R @ pixel_ray(u, v, world.camera)
     skip = set(exclude) | {world.robot.body}
     start = cam.t.copy()
+    step, last = 1e-3, None
     for _ in range(24):  # step past skipped bodies (fingers, hand, the carried object, its contents)
         end = start + d * 2.5
         hit = pb.rayTest(start.tolist(), end.tolist(), physicsClientId=world.client)[0]
@@ -62,7 +63,11 @@ def cast_pixel(world: "SimWorld", pixel: tuple[float, float] | None, exclude: It
         point = np.array(hit[3])
         if hit[0] not in skip:
             return RayHit(hit[0], hit[1], point)
-        start = point + d * 1e-3
+        # A ray started inside a skipped body hits it again at once; double the step each time it
+        # does, so a 10 cm carried object is crossed in a few tests (1 mm steps gave up inside it).
+        step = step * 2 if (hit[0], hit[1]) == last else 1e-3
+        last = (hit[0], hit[1])
+        start = point + d * step
     return None
 
 
