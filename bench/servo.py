@@ -10,7 +10,10 @@ The model is the built-in one (langservo/segmentation/builtin/) when it is insta
 random-weight compact CLIPU2Net of the default compact size (same compute, meaningless maps);
 the output says which. Target: >= 5 Hz.
 
-    python bench/servo.py [--iters 30] [--image-size 336] [--model DIR] [--json]
+Torch runs with the pipeline's thread count (`frontends.default_threads()`, half the cores) and,
+for comparison, torch's default; keys without a `_tN` suffix are the pipeline's setting.
+
+    python bench/servo.py [--iters 30] [--image-size 336] [--model DIR] [--threads N ...] [--json]
 """
 
 from __future__ import annotations
@@ -106,20 +109,29 @@ def main() -> int:
     ap.add_argument("--dt", type=float, default=0.1, help="seconds of motion per control step")
     ap.add_argument("--model", metavar="DIR", help="checkpoint folder (default: built-in, else random compact)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, action="append",
+                    help="torch CPU threads; repeat to compare (default: the pipeline's default, and torch's own)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if args.iters < 1 or args.dt <= 0:
         ap.error("--iters must be >= 1 and --dt > 0")
     import torch
 
+    from langservo.pipeline.frontends import default_threads
+
+    threads = args.threads or sorted({default_threads(), torch.get_num_threads()})
     model, which = load_bench_model(args.model)
     result: dict[str, object] = {"model": which, "model_image_size": model.config.image_size,
                                  "image_size": args.image_size, "iters": args.iters,
-                                 "torch_threads": torch.get_num_threads()}
-    for dtype in ("fp32", "bf16"):
-        r = run(model, dtype, args.image_size, args.iters, args.dt, args.seed)
-        for k, v in r.items():
-            result[f"{k}_{dtype}"] = round(v, 2)
+                                 "threads": threads, "pipeline_threads": default_threads()}
+    # Interleave the settings so that a change of machine load hits all of them alike.
+    for n in threads:
+        torch.set_num_threads(n)
+        for dtype in ("fp32", "bf16"):
+            r = run(model, dtype, args.image_size, args.iters, args.dt, args.seed)
+            suffix = f"{dtype}" if n == default_threads() else f"{dtype}_t{n}"
+            for k, v in r.items():
+                result[f"{k}_{suffix}"] = round(v, 2)
     result["bf16_speedup"] = round(float(result["hz_bf16"]) / float(result["hz_fp32"]), 2)
     result["target_hz"] = 5.0
     result["load_avg_1min"] = round(os.getloadavg()[0], 2)
@@ -127,10 +139,11 @@ def main() -> int:
         print(json.dumps(result))
     else:
         print(f"model: {which} (input {model.config.image_size} px), camera {args.image_size} px")
-        for dtype in ("fp32", "bf16"):
-            ms = ", ".join(f"{k} {result[f'ms_{k}_{dtype}']:.0f} ms" for k in
+        for key in [k[3:] for k in result if k.startswith("hz_")]:
+            ms = ", ".join(f"{k} {result[f'ms_{k}_{key}']:.0f} ms" for k in
                            ("physics", "render", "perception", "features", "control"))
-            print(f"{dtype}: {result[f'hz_{dtype}']:.1f} Hz ({ms})")
+            print(f"{key} (threads {key.split('_t')[1] if '_t' in key else default_threads()}): "
+                  f"{result[f'hz_{key}']:.1f} Hz ({ms})")
         print(f"bf16 / fp32: {result['bf16_speedup']:.2f}x; target >= 5 Hz; load avg {result['load_avg_1min']}")
     return 0
 

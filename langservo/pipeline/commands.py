@@ -87,7 +87,7 @@ def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: P
 
     # The model first: an unreadable model folder stops here, before any scene or arm motion.
     try:
-        factory = PerceptionFactory(args.perception, args.model, args.dtype).prepare()
+        factory = PerceptionFactory(args.perception, args.model, args.dtype, threads=args.threads).prepare()
     except PerceptionSetupError as exc:
         print(f"error: {exc}", file=sys.stderr)
         print("stopped before the robot moved", file=sys.stderr)
@@ -196,7 +196,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
     try:
         config = SuiteConfig(perceptions=tuple(args.perception or ["oracle"]), tasks=tasks, attempts=args.attempts,
                              seed=args.seed, out_dir=Path(args.out), video=args.video, image_size=args.image_size,
-                             model_dir=args.model, dtype=args.dtype, planner=args.planner)
+                             model_dir=args.model, dtype=args.dtype, planner=args.planner, threads=args.threads)
     except (ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -226,6 +226,9 @@ def _common(p: argparse.ArgumentParser, default_perception: str | None) -> None:
                        help=f"saliency from CLIPU2Net, ground-truth masks, or KLT tracking (default {default_perception})")
     p.add_argument("--model", metavar="DIR", help="CLIPU2Net checkpoint folder (default: the built-in model)")
     p.add_argument("--dtype", choices=("bf16", "fp32"), default="bf16", help="model inference precision (default bf16)")
+    p.add_argument("--threads", type=int, metavar="N",
+                   help="torch CPU threads for the model (default: half the cores; more threads than free "
+                        "cores make torch much slower on a shared machine)")
     p.add_argument("--seed", type=int, default=0, help="scene and start-pose seed (default 0)")
     p.add_argument("--image-size", type=_image_size, default=336, metavar="N", help="camera image side in px (default 336)")
 

@@ -21,12 +21,51 @@ class PerceptionSetupError(RuntimeError):
     """A perception front-end could not be set up (e.g. the model folder is unreadable)."""
 
 
+def default_threads() -> int:
+    """Torch CPU threads for servoing: half the cores, at least 1.
+
+    The servo loop is sequential (physics, render, perception); on a shared machine torch's default
+    of one thread per core makes its OpenMP workers spin against other processes. Measured on this
+    2-core machine under load ~6: built-in model 0.2 s per frame with 1 thread, 6-9 s with 2.
+    """
+    import os
+
+    return max(1, (os.cpu_count() or 2) // 2)
+
+
+def set_threads(threads: int | None) -> int:
+    """Set torch's intra-op threads (None: `default_threads()`); returns the number set."""
+    import torch
+
+    n = default_threads() if threads is None else int(threads)
+    if n < 1:
+        raise PerceptionSetupError(f"threads must be >= 1, got {n}")
+    torch.set_num_threads(n)
+    return n
+
+
 def load_predictor(model_dir: str | Path | None = None, dtype: str = "bf16", device: str = "cpu") -> Any:
     """A `SegmentationPredictor` for `model_dir` (None: the built-in model).
 
     Raises `PerceptionSetupError` with what was wrong and what to do, for a missing or unreadable
     folder, a missing built-in model, or a checkpoint that does not load.
     """
+    check_model_dir(model_dir, dtype)
+    import torch
+
+    from langservo.segmentation import SegmentationPredictor, load_model
+
+    try:
+        model = load_model(model_dir, device=device)
+    except Exception as exc:  # any failure to read weights/config/tokenizer stops the run here
+        where = "the built-in model" if model_dir is None else f"model folder {str(model_dir)!r}"
+        raise PerceptionSetupError(f"cannot load {where}: {type(exc).__name__}: {exc}") from exc
+    return SegmentationPredictor(model, device=device, dtype=torch.bfloat16 if dtype == "bf16" else None)
+
+
+def check_model_dir(model_dir: str | Path | None, dtype: str = "bf16") -> None:
+    """Cheap checks before torch is imported: the dtype name, and that a given folder exists and
+    holds a config.json (the built-in model is checked when it loads)."""
     if dtype not in DTYPES:
         raise PerceptionSetupError(f"unknown dtype {dtype!r}; expected one of {', '.join(DTYPES)}")
     if model_dir is not None:
@@ -41,16 +80,6 @@ def load_predictor(model_dir: str | Path | None = None, dtype: str = "bf16", dev
                 f"model folder {str(path)!r} holds no config.json; it is not a CLIPU2Net checkpoint "
                 "(save one with CLIPU2Net.save_pretrained)"
             )
-    import torch
-
-    from langservo.segmentation import SegmentationPredictor, load_model
-
-    try:
-        model = load_model(model_dir, device=device)
-    except Exception as exc:  # any failure to read weights/config/tokenizer stops the run here
-        where = "the built-in model" if model_dir is None else f"model folder {str(model_dir)!r}"
-        raise PerceptionSetupError(f"cannot load {where}: {type(exc).__name__}: {exc}") from exc
-    return SegmentationPredictor(model, device=device, dtype=torch.bfloat16 if dtype == "bf16" else None)
 
 
 @dataclass
@@ -64,6 +93,7 @@ class PerceptionFactory:
     model_dir: str | Path | None = None
     dtype: str = "bf16"
     device: str = "cpu"
+    threads: int | None = None  # torch CPU threads for the model (None: default_threads())
     predictor: Any = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -74,6 +104,9 @@ class PerceptionFactory:
 
     def prepare(self) -> "PerceptionFactory":
         if self.mode == "model" and self.predictor is None:
+            check_model_dir(self.model_dir, self.dtype)
+            if self.device == "cpu":
+                set_threads(self.threads)
             self.predictor = load_predictor(self.model_dir, self.dtype, self.device)
         return self
 

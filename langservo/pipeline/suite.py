@@ -47,6 +47,7 @@ class SuiteConfig:
     model_dir: str | None = None
     dtype: str = "bf16"
     planner: str = "rules"
+    threads: int | None = None  # torch CPU threads for model perception (None: half the cores)
     run: TaskRunConfig = field(default_factory=TaskRunConfig)
 
     def __post_init__(self) -> None:
@@ -126,7 +127,8 @@ def run_suite(config: SuiteConfig, log: Callable[[str], None] = print,
     out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     attempts_log = AttemptLog(out / "results.json")
-    factories = {m: PerceptionFactory(m, config.model_dir, config.dtype).prepare() for m in config.perceptions}
+    factories = {m: PerceptionFactory(m, config.model_dir, config.dtype, threads=config.threads).prepare()
+                 for m in config.perceptions}
     own_world = world is None
     world = world or make_sim_world(config.image_size, config.seed)
     meta = _meta(config)  # the commit that runs now (the tree may move on during a long run)
@@ -232,4 +234,5 @@ def _meta(config: SuiteConfig) -> dict[str, Any]:
         commit = None
     return {"image_size": config.image_size, "attempts": config.attempts, "seed": config.seed,
             "planner": config.planner, "model_dir": config.model_dir, "dtype": config.dtype,
+            "threads": config.threads,
             "commit": commit, "numpy": np.__version__}
