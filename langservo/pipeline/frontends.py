@@ -91,7 +91,7 @@ class PerceptionFactory:
 
     mode: str
     model_dir: str | Path | None = None
-    dtype: str = "bf16"
+    dtype: str = "fp32"
     device: str = "cpu"
     threads: int | None = None  # torch CPU threads for the model (None: default_threads())
     predictor: Any = field(default=None, repr=False)

@@ -45,7 +45,7 @@ class SuiteConfig:
     video: bool = False
     image_size: int = 336
     model_dir: str | None = None
-    dtype: str = "bf16"
+    dtype: str = "fp32"
     planner: str = "rules"
     threads: int | None = None  # torch CPU threads for model perception (None: half the cores)
     run: TaskRunConfig = field(default_factory=TaskRunConfig)
