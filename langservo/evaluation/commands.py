@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
+
+from langservo.atomic import write_json_atomic
 
 DATASETS = ("phrasecut", "umd", "dis5k", "sim")
 
@@ -61,11 +61,7 @@ def _eval(args: argparse.Namespace) -> int:
                               threshold=args.threshold, limit=args.limit, progress=args.progress, model_name=name)
     data = report.to_dict()
     out = Path(args.out or f"eval_{args.dataset}_{args.split}.json")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(data, fh, indent=2)
-    os.replace(tmp, out)
+    write_json_atomic(out, data)
     if args.json:
         print(json.dumps(data))
     else:

@@ -17,10 +17,11 @@ import copy
 import dataclasses
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from langservo.atomic import write_text_atomic
 
 DEFAULT_BACKBONE = "openai/clip-vit-base-patch16"
 
@@ -257,15 +258,3 @@ class CLIPU2NetConfig:
             raise ValueError(f"{path} has no 'clipu2net' section: not a CLIPU2Net checkpoint")
         cfg = cls.from_dict(data.pop("clipu2net"))
         return cfg, data
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and os.replace."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

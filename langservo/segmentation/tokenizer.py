@@ -17,7 +17,7 @@ from typing import Any
 
 import regex
 
-from .config import write_text_atomic
+from langservo.atomic import write_text_atomic
 
 BOS = "<|startoftext|>"
 EOS = "<|endoftext|>"

@@ -8,23 +8,14 @@ config.json, model.safetensors (backbone included), tokenizer files, train_confi
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from langservo.atomic import write_text_atomic
 from langservo.data.registry import DatasetSpec, build_dataset
 from langservo.training.config import TrainConfig
 
 MAX_MB = 50.0
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.chmod(tmp, 0o644)  # mkstemp makes 0600; these are package data files
-    os.replace(tmp, path)
 
 
 def evaluate_split(model: Any, config: TrainConfig, split: str, limit: int | None = None,
@@ -70,13 +61,13 @@ def export_model(model: Any, config: TrainConfig, dest: str | Path, train_info: 
     metrics.update({f"train_{k}": v for k, v in train_info.items()})
     metrics["evaluation_threshold"] = ev.threshold
     model.save_pretrained(dest, self_contained=True)
-    _write_atomic(dest / "train_config.json", json.dumps(config.to_dict(), indent=2) + "\n")
+    write_text_atomic(dest / "train_config.json", json.dumps(config.to_dict(), indent=2) + "\n")
     size_mb = sum(f.stat().st_size for f in dest.iterdir() if f.is_file()) / 1e6
     metrics["folder_mb"] = round(size_mb, 2)
     if size_mb > MAX_MB:
         raise ValueError(f"exported model folder is {size_mb:.1f} MB, above the {MAX_MB} MB limit")
-    _write_atomic(dest / "metrics.json", json.dumps(metrics, indent=2, sort_keys=True) + "\n")
-    _write_atomic(dest / "MODEL_CARD.md", model_card(model, config, metrics))
+    write_text_atomic(dest / "metrics.json", json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    write_text_atomic(dest / "MODEL_CARD.md", model_card(model, config, metrics))
     return metrics
 
 
