@@ -82,7 +82,23 @@ def _check_sources(specs: Sequence[ConstraintSpec], allowed: set[str], interacti
     return specs
 
 
-class ObjectGripperInteraction:
+class _ErrorLayout:
+    """Error size and tolerances of an interaction's constraint list (shared by both kinds)."""
+
+    specs: list[ConstraintSpec]
+    l2l_summed: bool
+
+    @property
+    def dim(self) -> int:
+        """Length M of the error vector."""
+        return len(error_layout(self.specs, self.l2l_summed)[1])
+
+    def tolerances(self, px: float = 1.0, sine: float = 0.01) -> np.ndarray:
+        """(M,) convergence thresholds, available before the first frame."""
+        return tolerances_for(self.specs, px=px, sine=sine, l2l_summed=self.l2l_summed)
+
+
+class ObjectGripperInteraction(_ErrorLayout):
     """Errors of gripper-vs-target constraints from the target's saliency map, frame by frame.
 
     Args:
@@ -108,15 +124,6 @@ class ObjectGripperInteraction:
         self.gripper = gripper if gripper is not None else gripper_features(*self.image_size)
         self.target: SaliencyFeatures | None = None
         self._reference: SaliencyFeatures | None = None
-
-    @property
-    def dim(self) -> int:
-        """Length M of the error vector."""
-        return len(error_layout(self.specs, self.l2l_summed)[1])
-
-    def tolerances(self, px: float = 1.0, sine: float = 0.01) -> np.ndarray:
-        """(M,) convergence thresholds, available before the first frame."""
-        return tolerances_for(self.specs, px=px, sine=sine, l2l_summed=self.l2l_summed)
 
     @property
     def features(self) -> dict[str, SaliencyFeatures]:
@@ -147,7 +154,7 @@ class ObjectGripperInteraction:
         return constraint_errors(self.specs, {"gripper": self.gripper, "target": current}, self.l2l_summed)
 
 
-class ObjectObjectInteraction:
+class ObjectObjectInteraction(_ErrorLayout):
     """Errors of carried-object-vs-target constraints, frame by frame.
 
     The carried object's features are computed from the first `carried_map` that gives a
@@ -177,15 +184,6 @@ class ObjectObjectInteraction:
         self.target: SaliencyFeatures | None = None
         self._reference: SaliencyFeatures | None = None
         self.carried_updates = 0  # how many times the carried features were computed (1 once fixed)
-
-    @property
-    def dim(self) -> int:
-        """Length M of the error vector."""
-        return len(error_layout(self.specs, self.l2l_summed)[1])
-
-    def tolerances(self, px: float = 1.0, sine: float = 0.01) -> np.ndarray:
-        """(M,) convergence thresholds, available before the first frame."""
-        return tolerances_for(self.specs, px=px, sine=sine, l2l_summed=self.l2l_summed)
 
     @property
     def features(self) -> dict[str, SaliencyFeatures]:
