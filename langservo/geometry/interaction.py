@@ -87,6 +87,18 @@ class _ErrorLayout:
 
     specs: list[ConstraintSpec]
     l2l_summed: bool
+    feature_config: FeatureConfig
+    target: SaliencyFeatures | None
+    _reference: SaliencyFeatures | None
+
+    def _update_target(self, S: np.ndarray) -> SaliencyFeatures:
+        """Target features of this frame, oriented like the last good ones."""
+        current = self.feature_config.extract(S, self._reference)
+        self.target = current
+        if not current.lost:
+            # the last good features stay the orientation reference across lost frames
+            self._reference = current
+        return current
 
     @property
     def dim(self) -> int:
@@ -144,11 +156,7 @@ class ObjectGripperInteraction(_ErrorLayout):
         `target_map`: (H, W) float saliency of the target prompt at the image size.
         """
         S = _check_map(target_map, self.image_size, "target")
-        current = self.feature_config.extract(S, self._reference)
-        self.target = current
-        if not current.lost:
-            # the last good features stay the orientation reference across lost frames
-            self._reference = current
+        current = self._update_target(S)
         if current.lost:
             return None
         return constraint_errors(self.specs, {"gripper": self.gripper, "target": current}, self.l2l_summed)
@@ -231,11 +239,7 @@ class ObjectObjectInteraction(_ErrorLayout):
             if carried.lost:
                 return None  # try again with the next frame's carried map
             self.set_carried(carried)
-        current = self.feature_config.extract(S, self._reference)
-        self.target = current
-        if not current.lost:
-            # the last good features stay the orientation reference across lost frames
-            self._reference = current
+        current = self._update_target(S)
         if current.lost:
             return None
         assert self.carried is not None
