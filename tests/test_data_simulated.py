@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -49,3 +50,37 @@ def test_datagen_resumes_and_reads_back(tmp_path, capsys):
     assert test_scenes.isdisjoint({ds[i].meta["scene"] for i in range(len(ds))})
     with pytest.raises(ValueError, match="other settings"):
         generate(out, DatagenConfig(n=5, image_size=64, shard_size=2, fractions=(0.6, 0.2, 0.2)), progress=False)
+
+
+@pytest.mark.e2e
+def test_held_scenes_show_the_carried_object_in_the_hand_and_its_container():
+    from langservo.data.simulated import catalogue_vocabulary, render_scene
+    from langservo.sim.config import SimConfig
+    from langservo.sim.world import SimWorld
+
+    cfg = DatagenConfig(n=4, image_size=64, held_fraction=1.0)
+    with SimWorld(SimConfig(image_size=64, seed=0)) as world:
+        _, masks, rec = render_scene(world, 2, cfg, catalogue_vocabulary(), ["pp02"], ["pp02"])
+        assert rec["task"] == "pp02" and rec["held"] and world.robot.holding() is not None
+    phrases = {p for r in rec["referents"] for p in r["phrases"]}
+    assert {"the lemon", "the bowl"} <= phrases
+    lemon = next(masks[r["mask"]] for r in rec["referents"] if "the lemon" in r["phrases"])
+    assert lemon[32:].sum() > lemon[:32].sum()  # held below the image centre, in front of the fingers
+    with pytest.raises(ValueError, match="held_fraction"):
+        DatagenConfig(held_fraction=1.5)
+
+
+def test_datasets_made_before_held_fraction_still_resume(tmp_path):
+    out = tmp_path / "old"
+    out.mkdir()
+    cfg = DatagenConfig(n=1, image_size=16, shard_size=1, fractions=(1.0, 0.0, 0.0))
+    old = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "held_fraction"}
+    old["fractions"], old["n_objects"] = list(cfg.fractions), list(cfg.n_objects)
+    (out / "index.json").write_text(json.dumps({"format": "langservo.simrefer/1", "config": old, "complete": False}))
+    (out / "train").mkdir()
+    # the only shard counts as finished, so nothing renders
+    (out / "train" / "shard-00000.json").write_text(json.dumps({"images": []}))
+    generate(out, cfg, progress=False)  # no "other settings" refusal
+    with pytest.raises(ValueError, match="other settings"):
+        generate(out, DatagenConfig(n=1, image_size=16, shard_size=1, fractions=(1.0, 0.0, 0.0), held_fraction=0.5),
+                 progress=False)

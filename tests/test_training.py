@@ -160,3 +160,19 @@ def test_cli_train_exports_a_loadable_model(sim_root, tmp_path):
     snap = json.loads((tmp_path / "snap" / "metrics.json").read_text())
     assert snap["train_step"] == 2 and snap["train_snapshot_of"].endswith("step-0000002")
     assert "snapshot" in (tmp_path / "snap" / "MODEL_CARD.md").read_text()
+
+
+def test_export_of_a_mix_evaluates_each_part_and_repeats_notes(sim_root, tmp_path):
+    from langservo.training.export import evaluation_sets, export_model
+
+    other = make_sim(tmp_path / "held", size=32, n=10)
+    part_a = DatasetSpec(name="sim", root=str(sim_root))
+    part_b = DatasetSpec(name="sim", root=str(other))
+    mix = DatasetSpec(name="mix", parts=[part_a, part_b, part_b], negative_prob=0.2)
+    assert [p for p, _ in evaluation_sets(mix)] == ["", "held_"]  # the repeated part is evaluated once
+    cfg = tiny_config(sim_root, tmp_path / "run", data=mix, max_steps=1, notes=["resumed once with a longer schedule"])
+    res = train(cfg)
+    metrics = export_model(res.model, cfg, tmp_path / "export", {"step": res.step})
+    assert {"test_miou", "test_held_miou", "val_miou", "val_held_miou"} <= set(metrics)
+    card = (tmp_path / "export" / "MODEL_CARD.md").read_text()
+    assert f"`{other}` (x2)" in card and "resumed once with a longer schedule" in card

@@ -74,7 +74,8 @@ class DatagenConfig:
     """n: images (one per scene); fractions: train/val/test shares of the scenes; shard_size: images per
     shard; negatives: negative phrases stored per image; min_pixels: smallest referent kept (px);
     n_objects: (min, max) catalogue objects per random scene; task_fraction: share of scenes laid out as a
-    random suite task (see ``render_scene``)."""
+    random suite task (see ``render_scene``); held_fraction: share of scenes seen during a place stage
+    (an object-object suite task's carried object grasped, in the hand, over or near its container)."""
 
     n: int = 3000
     seed: int = 0
@@ -85,8 +86,12 @@ class DatagenConfig:
     min_pixels: int = 12
     n_objects: tuple[int, int] = (2, 6)
     task_fraction: float = 0.4
+    held_fraction: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (0.0 <= self.task_fraction <= 1.0 and 0.0 <= self.held_fraction <= 1.0):
+            raise ValueError(f"task_fraction and held_fraction must be in [0, 1], got "
+                             f"{self.task_fraction} and {self.held_fraction}")
         if self.n < 1:
             raise ValueError(f"n must be >= 1, got {self.n}")
         if len(self.fractions) != 3 or abs(sum(self.fractions) - 1.0) > 1e-6 or min(self.fractions) < 0:
@@ -116,15 +121,22 @@ def shard_name(k: int) -> str:
 
 
 def render_scene(world: Any, scene: int, cfg: DatagenConfig, vocabulary: Sequence[str],
-                 task_ids: Sequence[str] = ()) -> tuple[np.ndarray, list[np.ndarray], dict[str, Any]]:
+                 task_ids: Sequence[str] = (), held_task_ids: Sequence[str] = ()
+                 ) -> tuple[np.ndarray, list[np.ndarray], dict[str, Any]]:
     """One scene -> (rgb, masks, record). The scene's randomness comes from (seed, scene) only.
 
-    A share ``cfg.task_fraction`` of scenes is laid out like a suite task (``world.reset_task``: its target,
-    container and distractors, top-down or frontal start pose), so that the closet, drawer and the suite's
-    viewpoints are covered; the rest are random scenes (``world.reset_random_scene``)."""
+    A share ``cfg.held_fraction`` of scenes shows a place stage (``held_task_ids``: object-object rows; see
+    ``_hold_and_view``); a share ``cfg.task_fraction`` of the rest is laid out like a suite task
+    (``world.reset_task``: its target, container and distractors, top-down or frontal start pose), so that
+    the closet, drawer and the suite's viewpoints are covered; the rest are random scenes
+    (``world.reset_random_scene``)."""
     rng = np.random.default_rng([cfg.seed, scene])
     task = None
-    if task_ids and rng.random() < cfg.task_fraction:
+    held = False
+    if held_task_ids and cfg.held_fraction > 0 and rng.random() < cfg.held_fraction:
+        task = held_task_ids[int(rng.integers(len(held_task_ids)))]
+        held = _hold_and_view(world, world.reset_task(task, rng), rng)
+    elif task_ids and rng.random() < cfg.task_fraction:
         task = task_ids[int(rng.integers(len(task_ids)))]
         world.reset_task(task, rng)
     else:
@@ -148,8 +160,42 @@ def render_scene(world: Any, scene: int, cfg: DatagenConfig, vocabulary: Sequenc
                     break
         referents.append({"phrase": r.phrase, "phrases": list(r.phrases), "kind": r.kind, "name": r.name,
                           "mask": i, "parent": parent, "pixels": int(r.mask.sum())})
-    return obs.rgb, masks, {"scene": scene, "task": task, "referents": referents, "negatives": negs,
-                            "scene_phrases": scene_phrases}
+    return obs.rgb, masks, {"scene": scene, "task": task, "held": held, "referents": referents,
+                            "negatives": negs, "scene_phrases": scene_phrases}
+
+
+def _hold_and_view(world: Any, scene: Any, rng: np.random.Generator) -> bool:
+    """Put ``scene`` (an object-object task) in a place-stage state: the carried object grasped by the
+    scripted ground-truth grasp, the hand at the place stage's viewing pose, then moved sideways a random
+    share (0-110 %) of the way that puts the carried object over the container, as the place-stage servo
+    does. The model must find the container next to, behind and around the object in the hand there, a
+    view the grasp-stage scenes never show. Returns whether the object is held (a failed scripted grasp
+    leaves an ordinary task scene)."""
+    from langservo.sim.robot import Pose
+    from langservo.sim.scripted import align_gripper
+
+    align_gripper(world, scene.carried)
+    if not scene.grasp().ok or not scene.view_place_target(rng):
+        return world.robot.holding() is not None
+    robot = world.robot
+    lo, hi = _aabb_xy(world, scene.target.body)
+    clo, chi = _aabb_xy(world, scene.carried.body)
+    shift = (lo + hi) / 2 - (clo + chi) / 2
+    frac = float(rng.uniform(0.0, 1.1))
+    jitter = rng.normal(0.0, 0.01, size=2)
+    hand = robot.hand_pose()
+    goal = hand.t + np.array([*(frac * shift + jitter), 0.0])
+    # Slowly (<= 0.15 m/s), as the place-stage servo moves: a fast move would throw contents out.
+    robot.move_hand_to(Pose(hand.R, goal), duration=max(0.3, float(np.linalg.norm(goal - hand.t)) / 0.15))
+    world.step_time(0.2)
+    return robot.holding() is not None
+
+
+def _aabb_xy(world: Any, body: int) -> tuple[np.ndarray, np.ndarray]:
+    import pybullet as pb
+
+    lo, hi = pb.getAABB(body, -1, physicsClientId=world.client)
+    return np.asarray(lo[:2], float), np.asarray(hi[:2], float)
 
 
 def _render_shard(args: tuple[str, int, int, int, DatagenConfig, str, list[str]]) -> tuple[str, int, int]:
@@ -159,11 +205,13 @@ def _render_shard(args: tuple[str, int, int, int, DatagenConfig, str, list[str]]
 
     from langservo.suite import load_tasks
 
-    task_ids = [t.id for t in load_tasks()]
+    tasks = load_tasks()
+    task_ids = [t.id for t in tasks]
+    held_ids = [t.id for t in tasks if t.prompt_carried]
     images, masks, records = [], [], []
     with SimWorld(SimConfig(image_size=cfg.image_size, seed=cfg.seed)) as world:
         for scene in range(a, b):
-            rgb, ms, rec = render_scene(world, scene, cfg, vocabulary, task_ids)
+            rgb, ms, rec = render_scene(world, scene, cfg, vocabulary, task_ids, held_ids)
             offset = len(masks)
             for r in rec["referents"]:
                 r["mask"] += offset
@@ -190,7 +238,9 @@ def generate(out: str | Path, cfg: DatagenConfig, workers: int = 1, progress: bo
     index_path = out / "index.json"
     if index_path.is_file():
         old = json.loads(index_path.read_text())
-        if old.get("config") and old["config"] != _config_dict(cfg):
+        # Settings added later (held_fraction) count at their defaults for datasets made before them.
+        known = {**_config_dict(DatagenConfig(n=cfg.n)), **old.get("config", {})} if old.get("config") else None
+        if known and known != _config_dict(cfg):
             raise ValueError(f"{out} holds a dataset generated with other settings {old['config']}; "
                              "use another --out or the same settings")
     # Record the settings before rendering so that a resumed run with other settings is refused.

@@ -66,7 +66,8 @@ class TrainConfig:
     torch_threads: intra-op threads (1 is several times faster than 2 on a CPU shared with other jobs:
     threads stop waiting on each other). attention: scaled-dot-product backend for training; "auto" = the
     plain "math" kernel on CPU, whose backward pass is ~5x faster there than the flash kernel's for these
-    small heads, and PyTorch's choice on GPU.
+    small heads, and PyTorch's choice on GPU. notes: lines the exported model card repeats under
+    "Training" (a run's history that the settings alone do not tell).
     """
 
     data: DatasetSpec = field(default_factory=lambda: DatasetSpec(name="phrasecut", negative_prob=0.2))
@@ -97,6 +98,7 @@ class TrainConfig:
     torch_threads: int | None = None
     attention: str = "auto"
     progress: bool = True
+    notes: list[str] = field(default_factory=list)  # free text for the model card (e.g. how the run went)
 
     def __post_init__(self) -> None:
         if self.precision not in ("auto", "fp32", "bf16", "fp16"):

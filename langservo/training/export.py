@@ -18,28 +18,45 @@ from langservo.training.config import TrainConfig
 MAX_MB = 50.0
 
 
-def evaluate_split(model: Any, config: TrainConfig, split: str, limit: int | None = None,
+def evaluate_split(model: Any, spec: DatasetSpec, split: str, threshold: float = 0.5, limit: int | None = None,
                    progress: bool = False) -> dict[str, Any]:
-    """Metrics of ``model`` on ``split`` of the training dataset (IoU protocol; sim: with negatives)."""
+    """Metrics of ``model`` on ``split`` of the dataset ``spec`` (IoU protocol; sim: with negatives)."""
     from langservo.evaluation.runner import DATASET_PROTOCOL, evaluate_dataset, predictor_fn
 
-    spec = config.data
     options = dict(spec.options)
     if spec.name == "sim":
         options["include_negatives"] = True
     if spec.name in ("phrasecut", "dis5k"):
         options["templates"] = False
-    dataset = build_dataset(DatasetSpec(spec.name, spec.root, split, 0.0, options, spec.parts), negatives=False)
     if spec.name not in DATASET_PROTOCOL:
         raise ValueError(f"no evaluation protocol for {spec.name!r}")
+    dataset = build_dataset(DatasetSpec(spec.name, spec.root, split, 0.0, options, spec.parts), negatives=False)
     was_training = model.training
     model.eval()
     try:
         report = evaluate_dataset(predictor_fn(model, str(model.device), keep_weights=True), spec.name, dataset, split,
-                                  threshold=config.evaluation.threshold, limit=limit, progress=progress)
+                                  threshold=threshold, limit=limit, progress=progress)
     finally:
         model.train(was_training)
     return report.metrics
+
+
+def evaluation_sets(spec: DatasetSpec) -> list[tuple[str, DatasetSpec]]:
+    """(metric prefix, dataset) pairs to evaluate a run trained on ``spec``: the dataset itself, or for a mix
+    each distinct part on its own (metrics of different datasets do not average meaningfully). The first
+    gets no prefix (its numbers are the model's headline ``test_miou``...); the others are prefixed with
+    their folder's name."""
+    if spec.name != "mix":
+        return [("", spec)]
+    out: list[tuple[str, DatasetSpec]] = []
+    seen: set[tuple[str, str]] = set()
+    for part in spec.parts:
+        key = (part.name, part.root)
+        if key in seen:  # a part listed twice (to weight it) is evaluated once
+            continue
+        seen.add(key)
+        out.append(("" if not out else f"{Path(part.root).name or part.name}_", part))
+    return out
 
 
 def export_model(model: Any, config: TrainConfig, dest: str | Path, train_info: dict[str, Any],
@@ -50,14 +67,15 @@ def export_model(model: Any, config: TrainConfig, dest: str | Path, train_info: 
     metrics: dict[str, Any] = {}
     ev = config.evaluation
     if ev.split:
-        for split in dict.fromkeys([ev.split, "val"]):
-            try:
-                res = evaluate_split(model, config, split, ev.limit, progress)
-            except ValueError:
-                if split == ev.split:
-                    raise
-                continue
-            metrics.update({f"{split}_{k}": v for k, v in res.items()})
+        for prefix, spec in evaluation_sets(config.data):
+            for split in dict.fromkeys([ev.split, "val"]):
+                try:
+                    res = evaluate_split(model, spec, split, ev.threshold, ev.limit, progress)
+                except ValueError:
+                    if split == ev.split:
+                        raise
+                    continue
+                metrics.update({f"{split}_{prefix}{k}": v for k, v in res.items()})
     metrics.update({f"train_{k}": v for k, v in train_info.items()})
     metrics["evaluation_threshold"] = ev.threshold
     model.save_pretrained(dest, self_contained=True)
@@ -74,6 +92,14 @@ def export_model(model: Any, config: TrainConfig, dest: str | Path, train_info: 
 def _fmt(metrics: dict[str, Any], key: str, fmt: str = "{:.3f}") -> str:
     v = metrics.get(key)
     return "-" if v is None else fmt.format(v)
+
+
+def _data_line(spec: DatasetSpec) -> str:
+    if spec.name != "mix":
+        return f"`{spec.root}` (simulated referring dataset, split by scene)"
+    roots = [p.root for p in spec.parts]
+    return "a mix of " + ", ".join(f"`{r}` (x{roots.count(r)})" if roots.count(r) > 1 else f"`{r}`"
+                                   for r in dict.fromkeys(roots)) + " (simulated referring datasets, split by scene)"
 
 
 def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
@@ -108,7 +134,7 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
         "",
         "## Training",
         "",
-        f"- data: `{config.data.root}` (simulated referring dataset, split by scene), split `{config.data.split}`, "
+        f"- data: {_data_line(config.data)}, split `{config.data.split}`, "
         f"negatives with probability {config.data.negative_prob}",
         f"- {metrics.get('train_step')} steps of {config.batch_size} samples "
         f"({metrics.get('train_samples_seen')} samples), AdamW lr {config.lr} with "
@@ -118,6 +144,7 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
         f"- wall time {minutes:.1f} min on {metrics.get('train_device', 'cpu')} "
         f"({metrics.get('train_hardware', '')}); mean throughput {_fmt(metrics, 'train_images_per_s', '{:.1f}')} img/s",
         f"- final training loss {_fmt(metrics, 'train_final_loss', '{:.4f}')}",
+        *[f"- {note}" for note in config.notes],
         "- reproduce: `langservo datagen` with the settings in the data folder's index.json, then "
         "`langservo train --config configs/builtin.yaml` (resumable: run it again after an interruption)",
         *([f"- **snapshot**: exported from checkpoint `{Path(metrics['train_snapshot_of']).name}` of a run still in "
@@ -128,10 +155,12 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
         "| split | mIoU | cIoU | mIoU objects | mIoU parts | part->whole-object IoU | part leak | negative FP |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for split in ("test", "val"):
-        if f"{split}_miou" in metrics:
-            lines.append(f"| {split} | " + " | ".join(_fmt(metrics, f"{split}_{k}") for k in (
-                "miou", "ciou", "miou_object", "miou_part", "part_object_iou", "part_leak", "negative_fp")) + " |")
+    for prefix, spec in evaluation_sets(config.data):
+        for split in ("test", "val"):
+            if f"{split}_{prefix}miou" in metrics:
+                name = f"{split} (`{spec.root}`)" if config.data.name == "mix" else split
+                lines.append(f"| {name} | " + " | ".join(_fmt(metrics, f"{split}_{prefix}{k}") for k in (
+                    "miou", "ciou", "miou_object", "miou_part", "part_object_iou", "part_leak", "negative_fp")) + " |")
     lines += [
         "",
         "mIoU: mean IoU over tasks; cIoU: sum of intersections / sum of unions (PhraseCut protocol). "
