@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -320,3 +322,33 @@ def test_waypoint_servo_accepts_a_plain_uibvs_config():
     assert isinstance(servo.config, WaypointConfig) and servo.config.max_step == 0.02
     plant = _linear(seed=13)
     assert servo.run(plant, plant.measure, np.full(3, 0.5)).converged
+
+
+def test_failure_stalled_reexplores_then_gives_up():
+    # After a few frames the error stops responding to motion (a blob that moves with the camera).
+    plant = _linear(seed=12)
+    stuck = np.array([5.0, -4.0, 0.2])
+
+    def frozen_after(n):
+        calls = {"n": 0}
+
+        def measure():
+            calls["n"] += 1
+            return plant.measure() if calls["n"] <= n else stuck + 0.01 * (calls["n"] % 2)
+        return measure
+
+    # No re-exploration left: "stalled" after stall_steps frames without progress.
+    cfg = UIBVSConfig(gain=0.5, stall_steps=10, max_reestimations=0, max_iterations=300)
+    result = UIBVS(cfg).run(plant, frozen_after(12), np.full(3, 0.5))
+    assert result.reason == ServoStatus.STALLED and not result.converged and result.iterations < 20
+    # With a budget it re-explores first; here the fresh Jacobian is ~0 (nothing responds), so the
+    # run ends on the singular Jacobian, still long before max_iterations.
+    plant = _linear(seed=12)
+    result = UIBVS(dataclasses.replace(cfg, max_reestimations=1)).run(plant, frozen_after(12), np.full(3, 0.5))
+    assert result.reason == ServoStatus.SINGULAR_JACOBIAN and result.reestimations == 1 and result.iterations < 20
+    plant = _linear(seed=12)
+    off = UIBVS(dataclasses.replace(cfg, stall_steps=0, max_iterations=60)).run(plant, frozen_after(12),
+                                                                             np.full(3, 0.5))
+    assert off.reason == ServoStatus.MAX_ITERATIONS  # the check can be turned off
+    with pytest.raises(ValueError, match="stall"):
+        UIBVSConfig(stall_ratio=1.0)

@@ -84,6 +84,12 @@ class UIBVSConfig:
     divergence_steps: int = 10             # consecutive growing steps => diverged
     divergence_margin: float = 1.0         # growth per step that counts, in tolerance units
     max_lost_frames: int = 10              # consecutive lost frames tolerated
+    # Stall: the best error norm did not drop by `stall_ratio` (or by one tolerance unit) in
+    # `stall_steps` valid frames. The Jacobian no longer describes the motion (e.g. after a contact
+    # or a change of view) and Broyden cannot fix it from tiny steps: re-explore, then give up.
+    # 0 turns the check off.
+    stall_steps: int = 40
+    stall_ratio: float = 0.9
 
     def __post_init__(self) -> None:
         if self.dt <= 0:
@@ -98,6 +104,9 @@ class UIBVSConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.max_reestimations < 0:
             raise ValueError("max_reestimations must be >= 0")
+        if self.stall_steps < 0 or not 0.0 < self.stall_ratio < 1.0:
+            raise ValueError(f"stall_steps must be >= 0 and stall_ratio in (0, 1), got {self.stall_steps}, "
+                             f"{self.stall_ratio}")
         if self.max_condition <= 1:
             raise ValueError("max_condition must be > 1")
         if self.damping < 0 or self.broyden_min_step < 0 or self.broyden_min_change < 0:

@@ -36,7 +36,7 @@ def check_error(error: np.ndarray, size: int) -> np.ndarray:
 
 
 class ServoMonitor:
-    """Tracks settling (all |e_i| <= tol_i for `settle_steps` valid frames), divergence and loss.
+    """Tracks settling (all |e_i| <= tol_i for `settle_steps` valid frames), divergence, stalls and loss.
 
     Divergence is judged on the tolerance-scaled norm ||e / tol||: a step counts as growth only if the
     norm rises by more than `divergence_margin` tolerance units, so measurement noise near the goal
@@ -45,8 +45,13 @@ class ServoMonitor:
     """
 
     def __init__(self, tolerance: np.ndarray, settle_steps: int, divergence_steps: int,
-                 divergence_margin: float, max_lost_frames: int) -> None:
+                 divergence_margin: float, max_lost_frames: int, stall_steps: int = 0,
+                 stall_ratio: float = 0.9) -> None:
         self.tolerance = tolerance
+        self.stall_steps = stall_steps
+        self.stall_ratio = stall_ratio
+        self._best: float | None = None
+        self._since_best = 0
         self.settle_steps = settle_steps
         self.divergence_steps = divergence_steps
         self.divergence_margin = divergence_margin
@@ -77,7 +82,24 @@ class ServoMonitor:
         else:
             self._growing = 0
         self._last_norm = norm
-        return ServoStatus.DIVERGED if self._growing >= self.divergence_steps else None
+        if self._growing >= self.divergence_steps:
+            return ServoStatus.DIVERGED
+        return ServoStatus.STALLED if self._stalled(norm) else None
+
+    def _stalled(self, norm: float) -> bool:
+        """True once `stall_steps` valid frames passed without a real improvement of the best norm
+        (by the factor `stall_ratio`, or by one tolerance unit near the goal)."""
+        if self.stall_steps <= 0:
+            return False
+        if self._best is None or norm <= max(self._best * self.stall_ratio, self._best - 1.0):
+            self._best, self._since_best = norm, 0
+            return False
+        self._since_best += 1
+        return self._since_best >= self.stall_steps
+
+    def reset_stall(self) -> None:
+        """Start the stall window afresh (after a new Jacobian)."""
+        self._best, self._since_best = None, 0
 
     def reset_motion(self) -> None:
         """Forget the divergence history (after the robot moved outside the loop, e.g. exploring)."""

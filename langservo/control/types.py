@@ -16,6 +16,7 @@ class ServoStatus(StrEnum):
     DIVERGED = "diverged"            # the (tolerance-scaled) error norm grew for k consecutive steps
     TARGET_LOST = "target_lost"      # no measurement for more than k consecutive frames
     SINGULAR_JACOBIAN = "singular_jacobian"  # the Jacobian stayed ill-conditioned after re-estimation
+    STALLED = "stalled"              # no progress for k steps, also after a fresh exploratory Jacobian
 
 
 @dataclass(frozen=True)

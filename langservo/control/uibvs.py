@@ -57,7 +57,7 @@ class UIBVS:
             on_step: called with every `StepRecord` (progress bars, videos).
         Returns:
             ServoResult; `reason` is a `ServoStatus` ("converged", "max_iterations", "diverged",
-            "target_lost", "singular_jacobian"). The robot is stopped on return.
+            "target_lost", "singular_jacobian", "stalled"). The robot is stopped on return.
         """
         run = _Run(self.config, robot, measure, check_tolerance(tolerance), on_step)
         failure = run.estimate()
@@ -87,6 +87,15 @@ class UIBVS:
                 continue
             q_last, e_last = q, e
             status = run.monitor.on_error(e)
+            if status == ServoStatus.STALLED and run.result.reestimations < cfg.max_reestimations:
+                # No progress: the Jacobian is off. Explore afresh from here (counts as a re-estimation).
+                run.record(e, q, dq, np.zeros(robot.dof))
+                failure = run.reestimate()
+                if failure is not None:
+                    return run.finish(failure)
+                run.monitor.reset_stall()
+                q_last = e_last = None
+                continue
             if status is not None:
                 run.record(e, q, dq, np.zeros(robot.dof))
                 return run.finish(status)
@@ -110,7 +119,7 @@ class _Run:
         self.max_step = per_dof(cfg.max_step, dof, "max_step")
         self.explore_step = per_dof(cfg.explore_step, dof, "explore_step")
         self.monitor = ServoMonitor(tol, cfg.settle_steps, cfg.divergence_steps, cfg.divergence_margin,
-                                    cfg.max_lost_frames)
+                                    cfg.max_lost_frames, cfg.stall_steps, cfg.stall_ratio)
         self.result = ServoResult(converged=False, reason=ServoStatus.MAX_ITERATIONS, iterations=0)
         self.jacobian = np.zeros((tol.size, dof))
         self.rejected = 0

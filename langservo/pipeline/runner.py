@@ -39,9 +39,11 @@ from langservo.geometry import (
     SaliencyFeatures,
     StackedError,
     error_layout,
+    gripper_features,
     project_onto_line,
     tolerances_for,
 )
+from langservo.geometry.gating import GateConfig, gate_region
 from langservo.geometry.spec import ConstraintSpec
 from langservo.perception import Perception
 from langservo.pipeline.axes import POINT_AXES, ROTATION_AXIS, AxisSubsetRobot, stage_axes
@@ -86,6 +88,14 @@ class TaskRunConfig:
     features: FeatureConfig = FeatureConfig()
     check_holding: bool = True
     fill_occlusion: bool = True  # pixels of the arm / carried object inside the target's hull count as target
+    # Keep the target's region to the components near last frame's (see `geometry.gating`): a
+    # segmenter's stray blobs elsewhere neither pull the features nor stand in for a hidden target.
+    # None: the whole above-threshold map, as in the paper.
+    gate: GateConfig | None = GateConfig()
+    # Place stage: when the segmenter finds no carried object on the first frame (an object held close
+    # to the camera looks unlike the same object on the table), take the gripper's heuristic features
+    # for it: the object sits between the fingers. False: wait for a frame where it is found.
+    carried_fallback: bool = True
     # A par error needs a line; a region this round (major/minor eigenvalue ratio) has no reliable
     # direction (its PCA axis turns with every change of view), so its par rows count as satisfied.
     min_par_elongation: float = 1.5
@@ -263,11 +273,15 @@ class _Stage:
 
     def __init__(self, name: str, env: TaskEnvironment, perception: Perception,
                  interaction: ObjectGripperInteraction | ObjectObjectInteraction, prompts: dict[str, str],
-                 on_step: OnStep | None, fill_occlusion: bool = True) -> None:
+                 on_step: OnStep | None, fill_occlusion: bool = True, gate: GateConfig | None = None) -> None:
         self.name, self.env, self.perception, self.interaction = name, env, perception, interaction
         self.prompts = prompts  # source -> phrase ("target", and "carried" in object-object)
         self.on_step = on_step
         self.fill_occlusion = fill_occlusion
+        self.gate = gate
+        self._gated: np.ndarray | None = None  # the target's last non-empty gated region
+        self.carried_fallback = False
+        self.carried_fallback_used = False
         self.threshold = interaction.feature_config.threshold
         self.carried_mask: np.ndarray | None = None  # static in the eye-in-hand view, kept from frame 1
         self.self_mask: np.ndarray | None = None  # the arm's own pixels, static too
@@ -329,6 +343,19 @@ class _Stage:
         p2p = [self.last_error.vector[sl] for spec, sl in self.last_error.parts if spec.kind == "p2p"]
         return bool(p2p) and float(np.linalg.norm(p2p[0])) <= radius
 
+    def _gate_target(self) -> None:
+        """Clear the target map outside its gated region. What lies in front of the target (the arm,
+        the carried object) cannot be target, so it is cleared first: a segmenter that spills onto
+        them would otherwise bridge the gate to the hand."""
+        target = self.last_maps["target"]
+        for mask in (self.self_mask, self.carried_mask):
+            if mask is not None:
+                target = np.where(mask, 0.0, target)
+        gated, region = gate_region(target, self.threshold, self._gated, self.gate or GateConfig())
+        if region.any():
+            self._gated = region
+        self.last_maps["target"] = gated
+
     def measure(self) -> np.ndarray | None:
         image = self.env.camera_image()
         inter = self.interaction
@@ -342,7 +369,16 @@ class _Stage:
             if self_mask is not None:
                 self.self_mask = np.asarray(self_mask(), dtype=bool)
         if isinstance(inter, ObjectObjectInteraction) and "carried" in self.last_maps:
+            if self.gate is not None:
+                self.last_maps["carried"] = gate_region(self.last_maps["carried"], self.threshold, None, self.gate)[0]
             self.carried_mask = self.last_maps["carried"] >= self.threshold
+            if self.carried_fallback and not self.carried_mask.any():
+                h, w = self.carried_mask.shape
+                inter.set_carried(gripper_features(w, h))
+                self.carried_fallback_used = True
+                self.carried_mask = None
+        if self.gate is not None:
+            self._gate_target()
         if self.fill_occlusion:
             occluder = self.self_mask
             if self.carried_mask is not None:
@@ -516,14 +552,19 @@ def _run_stage(stage: StageResult, env: TaskEnvironment, perception: Perception,
     # A new stage starts from a new view: trackers re-annotate, as a user of the classical
     # interface would mark the new target.
     perception.reset()
-    runner = _Stage(stage.name, env, perception, inter, stage.prompts, on_step, config.fill_occlusion)
+    runner = _Stage(stage.name, env, perception, inter, stage.prompts, on_step, config.fill_occlusion, config.gate)
     runner.min_par_elongation = config.min_par_elongation
     runner.par_as_angle = config.par_as_angle
     runner.hidden_counts_as_aligned = config.hidden_counts_as_aligned
+    runner.carried_fallback = config.carried_fallback
     try:
         stage.servo = _servo(runner, env.robot, stage.axes, config, stage.tolerance)
+        notes = []
+        if runner.carried_fallback_used:
+            notes.append("the carried object was not segmented: the gripper's point stood in for it")
         if runner.hidden_frames:
-            stage.note = "the target ended hidden behind the carried object (taken as aligned)"
+            notes.append("the target ended hidden behind the carried object (taken as aligned)")
+        stage.note = "; ".join(notes)
         if not stage.servo.converged:
             raise _AttemptFailed(stage.name, f"{stage.name} stage: servo {stage.servo.reason} after "
                                              f"{stage.servo.iterations} iterations")
