@@ -1,12 +1,20 @@
 # The built-in model: a compact CLIPU2Net trained from scratch on the simulated referring dataset.
 # 1) langservo datagen --out runs/sim-builtin --n 4000 --seed 0 --image-size 160 --shard-size 100
+#    langservo datagen --out runs/sim-held --n 600 --seed 1 --image-size 160 --shard-size 50 --held-fraction 1.0
 # 2) langservo train --config configs/builtin.yaml      (re-run the same command to resume)
-# The end of the run evaluates on the held-out test split and writes langservo/segmentation/builtin/.
+# The end of the run evaluates on the held-out test splits and writes langservo/segmentation/builtin/
+# (headline numbers: runs/sim-builtin's test split; runs/sim-held's are reported beside them).
+# runs/sim-held holds place-stage views (the carried object in the hand over its container), listed
+# three times so that they make about a quarter of the samples.
 data:
-  name: sim
-  root: runs/sim-builtin
+  name: mix
   split: train
   negative_prob: 0.15
+  parts:
+    - {name: sim, root: runs/sim-builtin}
+    - {name: sim, root: runs/sim-held}
+    - {name: sim, root: runs/sim-held}
+    - {name: sim, root: runs/sim-held}
 model:
   compact:
     image_size: 160
@@ -24,8 +32,8 @@ evaluation:
 out_dir: runs/builtin
 export_dir: langservo/segmentation/builtin
 export_on_stop: true
-max_steps: 900
-max_minutes: 88
+max_steps: 2300
+max_minutes: 178
 batch_size: 32
 micro_batch_size: 16
 lr: 0.0005
@@ -42,3 +50,5 @@ keep_checkpoints: 2
 log_every: 5
 seed: 0
 progress: false
+notes:
+  - "how this model was actually trained: steps 1-900 with max_steps 900 on runs/sim-builtin alone (cosine down to 1e-5); steps 901-1050 resumed with max_steps 2200 (lr back up to 3.3e-4), still on runs/sim-builtin alone; steps 1051-2300 resumed with this file (max_steps 2300, lr 3.0e-4 at step 1050) on the mix with runs/sim-held (place-stage views), which the earlier steps had not seen"
