@@ -1,7 +1,7 @@
 """Latency of CLIPU2Net (paper architecture, random ViT-B/16 weights) at 336 px on this machine.
 
-Prints vision-encoder, decoder and end-to-end times (fp32 and bf16 autocast), K = 1/2/4 prompts on one
-image, the fp32/bf16 mask agreement, and transformers' CLIPSegForImageSegmentation (ViT-B/16 size,
+Prints vision-encoder, decoder (K = 1 and 4) and end-to-end times (fp32 and bf16 autocast), K = 1/2/4
+prompts on one image, the fp32/bf16 mask agreement, and transformers' CLIPSegForImageSegmentation (ViT-B/16 size,
 random weights, 352 px, text embedding given) as the peer, all in one run. Speed does not depend on
 weight values; the mask IoU does, so it is measured on a structured test image.
 
@@ -141,12 +141,19 @@ def main() -> int:
         with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
             model.decode(visual, text)
 
+    text4 = bf16.text_embeddings(PROMPTS[:4])
+
+    def decoder_k4() -> None:
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
+            model.decode(visual, text4)
+
     # End to end per frame: preprocessing, vision encoder, fusion + decoder, resize; text embeddings cached.
     fns: dict[str, Callable[[], object]] = {
         "fp32_ms": lambda: fp32.predict(image, PROMPTS[:1]),
         "bf16_ms": lambda: bf16.predict(image, PROMPTS[:1]),
         "vision_ms": vision,
         "decoder_ms": decoder,
+        "decoder_k4_ms": decoder_k4,
         "k2_ms": lambda: bf16.predict(image, PROMPTS[:2]),
         "k4_ms": lambda: bf16.predict(image, PROMPTS[:4]),
         "clipseg_ms": clipseg_peer(torch.bfloat16),
@@ -155,6 +162,8 @@ def main() -> int:
     res["k1_ms"] = res["bf16_ms"]  # the same measurement: one prompt, bf16, end to end
     res["bf16_over_fp32"] = res["bf16_ms"] / res["fp32_ms"]
     res["k4_over_k1"] = res["k4_ms"] / res["k1_ms"]
+    # What each prompt beyond the first adds (fusion + the per-prompt half of the decoder).
+    res["extra_prompt_ms"] = (res["k4_ms"] - res["k1_ms"]) / 3
     res["clipseg_precision"] = "bf16"
     res["trainable_params"] = model.parameter_summary()["trainable_params"]
     res["image_size"] = cfg.image_size
@@ -167,14 +176,14 @@ def main() -> int:
         print(f"CLIPU2Net @ {cfg.image_size} px, {res['trainable_params']:,} trainable params, "
               f"{res['threads']} threads, median of {r}")
         print(f"  vision encoder (bf16)     {res['vision_ms']:8.1f} ms")
-        print(f"  fusion + decoder (bf16)   {res['decoder_ms']:8.1f} ms")
+        print(f"  fusion + decoder (bf16)   {res['decoder_ms']:8.1f} ms  (K=4 prompts: {res['decoder_k4_ms']:.1f} ms)")
         print(f"  end to end fp32           {res['fp32_ms']:8.1f} ms")
         print(f"  end to end bf16           {res['bf16_ms']:8.1f} ms  ({res['bf16_over_fp32']:.2f}x fp32; target <= 0.5)")
         print(f"  bf16 vs fp32 mask IoU     {res['bf16_mask_iou']:8.3f}     (target >= 0.95; {res['bf16_mask_iou_source']})")
         print(f"    random model: IoU@0.5 {res['random_iou_t05']:.3f} (marks {100 * res['random_mask_fraction']:.2f}% "
               f"of pixels), IoU@median {res['random_iou_median']:.3f}, max |p32 - p16| {res['bf16_max_abs_diff']:.4f}")
         print(f"  K=1 / 2 / 4 prompts bf16  {res['k1_ms']:.1f} / {res['k2_ms']:.1f} / {res['k4_ms']:.1f} ms "
-              f"({res['k4_over_k1']:.2f}x; target <= 1.6)")
+              f"({res['k4_over_k1']:.2f}x; target <= 1.6; {res['extra_prompt_ms']:.1f} ms per extra prompt)")
         print(f"  CLIPSeg peer @ 352 bf16   {res['clipseg_ms']:8.1f} ms")
     return 0
 

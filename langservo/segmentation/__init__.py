@@ -1,27 +1,54 @@
-"""langservo.segmentation: CLIPU2Net referring image segmentation (model, predictor, tokenizer, CLI)."""
+"""langservo.segmentation: CLIPU2Net referring image segmentation (model, predictor, tokenizer, CLI).
 
-from .backbone import BackboneNotFoundError, CLIPBackbone, VisualFeatures
-from .config import CLIPU2NetConfig, DEFAULT_BACKBONE, VARIANTS, VIT_B16_CLIP_CONFIG
-from .fusion import MaskedFusion, fusion_attention_mask
-from .loading import BuiltinModelMissingError, builtin_model_dir, load_model
-from .model import CLIPU2Net, CLIPU2NetOutput, OUTPUT_NAMES
-from .predictor import SegmentationPredictor
+The public names are loaded on first access (PEP 562), so that importing a light submodule such as
+``langservo.segmentation.commands`` (the CLI registers its arguments on every ``langservo`` call) does
+not import torch and transformers. ``from langservo.segmentation import CLIPU2Net`` works as usual.
+"""
 
-__all__ = [
-    "BackboneNotFoundError",
-    "BuiltinModelMissingError",
-    "CLIPBackbone",
-    "CLIPU2Net",
-    "CLIPU2NetConfig",
-    "CLIPU2NetOutput",
-    "DEFAULT_BACKBONE",
-    "MaskedFusion",
-    "OUTPUT_NAMES",
-    "SegmentationPredictor",
-    "VARIANTS",
-    "VIT_B16_CLIP_CONFIG",
-    "VisualFeatures",
-    "builtin_model_dir",
-    "fusion_attention_mask",
-    "load_model",
-]
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+# public name -> submodule that defines it
+_EXPORTS: dict[str, str] = {
+    "BackboneNotFoundError": "backbone",
+    "CLIPBackbone": "backbone",
+    "VisualFeatures": "backbone",
+    "CLIPU2NetConfig": "config",
+    "DEFAULT_BACKBONE": "config",
+    "VARIANTS": "config",
+    "VIT_B16_CLIP_CONFIG": "config",
+    "MaskedFusion": "fusion",
+    "fusion_attention_mask": "fusion",
+    "BuiltinModelMissingError": "loading",
+    "builtin_model_dir": "loading",
+    "load_model": "loading",
+    "CLIPU2Net": "model",
+    "CLIPU2NetOutput": "model",
+    "OUTPUT_NAMES": "model",
+    "SegmentationPredictor": "predictor",
+}
+
+__all__ = sorted(_EXPORTS)
+
+if TYPE_CHECKING:  # static analysers and IDEs see the real names
+    from .backbone import BackboneNotFoundError, CLIPBackbone, VisualFeatures
+    from .config import DEFAULT_BACKBONE, VARIANTS, VIT_B16_CLIP_CONFIG, CLIPU2NetConfig
+    from .fusion import MaskedFusion, fusion_attention_mask
+    from .loading import BuiltinModelMissingError, builtin_model_dir, load_model
+    from .model import OUTPUT_NAMES, CLIPU2Net, CLIPU2NetOutput
+    from .predictor import SegmentationPredictor
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

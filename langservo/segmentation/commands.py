@@ -9,8 +9,10 @@ import re
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np  # imported inside the handlers: `langservo --help` stays light
 
 # Overlay colours per prompt (RGB), cycled.
 PALETTE: tuple[tuple[int, int, int], ...] = (
@@ -60,6 +62,8 @@ def save_png_atomic(array: np.ndarray, path: Path) -> None:
 
 def overlay(rgb: np.ndarray, maps: np.ndarray, alpha: float = 0.55) -> np.ndarray:
     """(H,W,3) uint8 image and (K,H,W) saliency in [0,1] -> (H,W,3) uint8 with each map tinted in."""
+    import numpy as np
+
     out = rgb.astype(np.float32)
     for k, s in enumerate(maps):
         colour = np.asarray(PALETTE[k % len(PALETTE)], dtype=np.float32)
@@ -69,6 +73,7 @@ def overlay(rgb: np.ndarray, maps: np.ndarray, alpha: float = 0.55) -> np.ndarra
 
 
 def run_segment(args: argparse.Namespace) -> int:
+    import numpy as np
     import torch
 
     from .loading import load_model

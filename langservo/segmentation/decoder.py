@@ -2,10 +2,13 @@
 
 All decoders map (visual features of B images, fused tokens of K prompts) to logits (K, 5, S, S) in the
 order [S_fuse, S1, S2, S3, S4]. B may be 1 with K prompts: the image-only work (U2-Net encoder, the
-U-shaped transformer decoder, the PrUp blocks) then runs once and is broadcast to the K prompts.
+U-shaped transformer decoder, the PrUp blocks, and the image half of each decoder block's first conv)
+then runs once and is broadcast to the K prompts.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -28,13 +31,21 @@ def tokens_to_map(tokens: torch.Tensor, grid: tuple[int, int]) -> torch.Tensor:
     return tokens.reshape(b, h, w, d).permute(0, 3, 1, 2)
 
 
-def broadcast_to(x: torch.Tensor, k: int) -> torch.Tensor:
-    """Expand a batch of 1 to k (views, no copy); a batch of k is returned unchanged."""
-    return x if x.shape[0] == k else x.expand(k, *x.shape[1:])
-
-
 def resize(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
+
+
+def at_least_fp32(x: torch.Tensor) -> torch.Tensor:
+    """bf16/fp16 -> float32; float32/float64 unchanged."""
+    return x.to(torch.promote_types(x.dtype, torch.float32))
+
+
+def fuse_1x1(conv: nn.Conv2d, maps: torch.Tensor) -> torch.Tensor:
+    """``conv(maps)`` computed in the dtype of ``maps``: autocast would round the float32 side maps to
+    bf16 for a 4-channel 1x1 conv that costs nothing in float32."""
+    with torch.autocast(maps.device.type, enabled=False):
+        bias = conv.bias.to(maps.dtype) if conv.bias is not None else None
+        return F.conv2d(maps, conv.weight.to(maps.dtype), bias)
 
 
 class TokenDecoder(nn.Module):
@@ -59,6 +70,16 @@ class TokenDecoder(nn.Module):
             a = self.blocks[i](a)
             outs.append(a)
         return outs[::-1]
+
+
+@dataclass
+class ImageTerms:
+    """Per-image share of the decoder RSU blocks' first convolutions (pre-activation, bias included),
+    each (B, C, H', W') at H/2, H/4, H/8 for dec1, dec2, dec3."""
+
+    dec1: torch.Tensor
+    dec2: torch.Tensor
+    dec3: torch.Tensor
 
 
 class PrUp(nn.Module):
@@ -107,17 +128,35 @@ class U2NetDecoder(nn.Module):
         f3 = self.enc3(F.max_pool2d(f2, 2, ceil_mode=True))
         return [self.prup1(t3, f1), self.prup2(t6, f2), self.prup3(t9, f3)]
 
+    def image_terms(self, visual: VisualFeatures) -> ImageTerms:
+        """Everything the decoder computes from the B images alone, once for any number of prompts.
+
+        Each decoder RSU block reads [prompt map; F'^i_e]; its first conv is linear, so the F'^i_e half
+        of it is evaluated here on the B images instead of on K broadcast copies.
+        """
+        e1, e2, e3 = self.image_features(visual)
+        c = e1.shape[1]
+        return ImageTerms(
+            dec1=self.dec1.image_term(e1, self.dec1.conv_in.conv.in_channels - c),
+            dec2=self.dec2.image_term(e2, self.dec2.conv_in.conv.in_channels - c),
+            dec3=self.dec3.image_term(e3, self.dec3.conv_in.conv.in_channels - c),
+        )
+
     def forward(self, visual: VisualFeatures, fused: torch.Tensor) -> torch.Tensor:
-        k = fused.shape[0]
+        """(B images, K fused token sets) -> (K, 5, S, S) logits, float32 (also under autocast)."""
         size = tuple(visual.pixel_values.shape[-2:])
-        e1, e2, e3 = (broadcast_to(f, k) for f in self.image_features(visual))
-        x_l = tokens_to_map(fused[:, 1:], visual.grid)  # (K, D, h, w)
-        d3 = self.dec3(torch.cat([upsample_like(x_l, e3), e3], dim=1))
-        d2 = self.dec2(torch.cat([upsample_like(d3, e2), e2], dim=1))
-        d1 = self.dec1(torch.cat([upsample_like(d2, e1), e1], dim=1))
-        sides = [resize(s, size) for s in (self.side1(d1), self.side2(d2), self.side3(d3), self.side4(x_l))]
-        fuse = self.fuse(torch.cat(sides, dim=1))
-        return torch.cat([fuse, *sides], dim=1)
+        terms = self.image_terms(visual)
+        # (K, D, h, w), copied channels-last so that the per-prompt convolutions and resizes below all
+        # stay in oneDNN's fast NHWC layout (an NCHW operand anywhere converts the whole chain).
+        x_l = tokens_to_map(fused[:, 1:], visual.grid).contiguous(memory_format=torch.channels_last)
+        d3 = self.dec3.joined(upsample_like(x_l, terms.dec3), terms.dec3)
+        d2 = self.dec2.joined(upsample_like(d3, terms.dec2), terms.dec2)
+        d1 = self.dec1.joined(upsample_like(d2, terms.dec1), terms.dec1)
+        # The one-channel side maps are resized (and fused) in float32: the output logits keep no bf16
+        # rounding, and single-channel bilinear upsampling is faster in float32 than in bf16 on CPUs.
+        sides = [resize(at_least_fp32(s), size) for s in (self.side1(d1), self.side2(d2), self.side3(d3), self.side4(x_l))]
+        stacked = torch.cat(sides, dim=1)  # (K, 4, S, S): [S1, S2, S3, S4]
+        return torch.cat([fuse_1x1(self.fuse, stacked), stacked], dim=1)
 
 
 class CoarseDecoder(nn.Module):
@@ -135,10 +174,9 @@ class CoarseDecoder(nn.Module):
         self.fuse = nn.Conv2d(4, 1, 1)
 
     def forward(self, visual: VisualFeatures, fused: torch.Tensor) -> torch.Tensor:
-        k = fused.shape[0]
         size = tuple(visual.pixel_values.shape[-2:])
-        acts = tuple(broadcast_to(a, k) for a in visual.activations)
-        levels = self.tokens(acts, start=fused[:, 1:])  # blocks (3, 6, 9) -> S1, S2, S3
+        # The projections of 1 image's activations broadcast in the sum with the K-prompt chain.
+        levels = self.tokens(visual.activations, start=fused[:, 1:])  # blocks (3, 6, 9) -> S1, S2, S3
         maps = [tokens_to_map(head(x), visual.grid) for head, x in zip(self.sides, [*levels, fused[:, 1:]])]
         sides = [resize(s, size) for s in maps]
         fuse = self.fuse(torch.cat(sides, dim=1))

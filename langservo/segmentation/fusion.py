@@ -33,13 +33,35 @@ class TransformerLayer(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Linear(hidden, dim))
 
     def attention(self, x: torch.Tensor, allowed: torch.Tensor | None) -> torch.Tensor:
+        """Multi-head self-attention of (B, N, D) tokens; ``allowed``: (N, N) bool, True = may attend."""
         b, n, d = x.shape
         q, k, v = self.qkv(x).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
-        y = F.scaled_dot_product_attention(q, k, v, attn_mask=allowed)  # bool mask: True = attend
+        y = F.scaled_dot_product_attention(q, k, v, attn_mask=allowed)
         return self.out(y.transpose(1, 2).reshape(b, n, d))
 
-    def forward(self, x: torch.Tensor, allowed: torch.Tensor | None = None) -> torch.Tensor:
-        x = x + self.attention(self.norm1(x), allowed)
+    def text_anchored_attention(self, x: torch.Tensor) -> torch.Tensor:
+        """``attention(x, fusion_attention_mask(N))`` in closed form, O(N) instead of O(N^2).
+
+        Under the mask M, query i sees only key 0 (the text token) and key i, so its softmax has two
+        terms: y_i = v_i + sigmoid(s_i0 - s_ii) (v_0 - v_i) with s_ij = q_i . k_j / sqrt(d_head). For
+        i = 0 both terms are the same key and y_0 = v_0, which the formula also gives (weight 1/2 on
+        v_0 - v_0 = 0). Scores and weights are computed in float32, as the fused SDPA kernels do.
+        """
+        b, n, d = x.shape
+        q, k, v = self.qkv(x).view(b, n, 3, self.heads, d // self.heads).unbind(dim=2)  # (B, N, H, dh)
+        acc = torch.promote_types(q.dtype, torch.float32)
+        qf, kf, vf = q.to(acc), k.to(acc), v.to(acc)
+        scale = (d // self.heads) ** -0.5
+        s_self = (qf * kf).sum(-1)  # (B, N, H)
+        s_text = (qf * kf[:, :1]).sum(-1)
+        w_text = torch.sigmoid((s_text - s_self) * scale).unsqueeze(-1)  # (B, N, H, 1)
+        y = torch.lerp(vf, vf[:, :1].expand_as(vf), w_text).to(v.dtype)
+        return self.out(y.reshape(b, n, d))
+
+    def forward(self, x: torch.Tensor, allowed: torch.Tensor | None = None, text_anchored: bool = False) -> torch.Tensor:
+        """(B, N, D) -> (B, N, D). text_anchored: use the paper's fusion mask (closed form), ignoring ``allowed``."""
+        h = self.norm1(x)
+        x = x + (self.text_anchored_attention(h) if text_anchored else self.attention(h, allowed))
         return x + self.mlp(self.norm2(x))
 
 
@@ -68,7 +90,7 @@ class MaskedFusion(nn.Module):
         if v.shape[0] != t.shape[0]:
             v = v.expand(t.shape[0], -1, -1)
         x = torch.cat([t, v], dim=1)
-        allowed = fusion_attention_mask(x.shape[1], x.device) if self.masked else None
         for layer in self.layers:
-            x = layer(x, allowed)
+            # masked: M of fusion_attention_mask, evaluated in closed form (no N x N scores).
+            x = layer(x, text_anchored=self.masked)
         return self.norm(x)

@@ -139,5 +139,13 @@ class SegmentationPredictor:
         with self._autocast():
             visual = self.model.encode_image(self.preprocess(rgb))
             logits = self.model.decode(visual, text).fuse  # (K, S, S)
-        logits = F.interpolate(logits.float()[:, None], size=(h, w), mode="bilinear", align_corners=False)[:, 0]
-        return torch.sigmoid(logits).clamp_(0.0, 1.0).cpu().numpy().astype(np.float32, copy=False)
+        return self.postprocess(logits, (h, w))
+
+    @staticmethod
+    def postprocess(logits: torch.Tensor, size: tuple[int, int]) -> np.ndarray:
+        """(K, S, S) logits -> float32 (K, H, W) probabilities: one bilinear resize of the whole batch
+        to the image size (skipped when it already matches), then the sigmoid."""
+        x = logits.float()
+        if tuple(x.shape[-2:]) != tuple(size):
+            x = F.interpolate(x[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]
+        return torch.sigmoid(x).clamp_(0.0, 1.0).cpu().numpy().astype(np.float32, copy=False)
