@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -156,6 +157,41 @@ def test_pick_and_place_runs_both_stages_on_a_fake_world():
     assert all(c[2] == 0 and c[3] == 0 for c in env.robot.commands)
     d = result.to_dict()
     assert d["iterations"] == {"grasp": result.stages[0].iterations, "place": result.stages[1].iterations}
+
+
+class CarriedBlindPerception(MaskPerception):
+    """Finds the bowl, never the lemon once it is in the hand; adds a stray blob far from the bowl."""
+
+    def saliency(self, image, prompts):
+        maps = []
+        for p in prompts:
+            m = self.env.mask(p).astype(np.float32)
+            if p == "the lemon" and self.env._holding:
+                m[:] = 0.0
+            if p == "the bowl":
+                m[2:8, 2:8] = 1.0  # a stray blob in the corner (the gate drops it)
+            maps.append(m)
+        return np.stack(maps)
+
+
+def test_place_stage_falls_back_to_the_gripper_point_and_gates_a_stray_blob():
+    env = PlanarEnv()
+    result = run_task("put the lemon in the bowl", env, CarriedBlindPerception(env), config=FAST)
+    assert result.success, result.reason
+    place = result.stages[1]
+    assert "gripper's point stood in" in place.note
+    bowl = np.array(env.objects["the bowl"]) - env.px_per_m * env.robot.q[:2]
+    assert np.linalg.norm(bowl - np.array([SIZE / 2, 0.8 * SIZE])) < 2.0  # the bowl under the gripper point
+    # without the gate the static blob holds part of the centroid still: no progress, "stalled"
+    env2 = PlanarEnv()
+    ungated = run_task("put the lemon in the bowl", env2, CarriedBlindPerception(env2),
+                       config=dataclasses.replace(FAST, gate=None))
+    assert not ungated.success and "stalled" in ungated.reason
+    # without the fallback the place stage never sees the carried object
+    env3 = PlanarEnv()
+    blind = run_task("put the lemon in the bowl", env3, CarriedBlindPerception(env3),
+                     config=dataclasses.replace(FAST, carried_fallback=False))
+    assert not blind.success and blind.failed_stage == "place" and "target_lost" in blind.reason
 
 
 def test_lost_target_is_recorded_not_raised():
