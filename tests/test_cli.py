@@ -17,3 +17,16 @@ def test_no_command_prints_help_and_fails(capsys):
 
 def test_parser_builds():
     assert build_parser().prog == "langservo"
+
+
+def test_registering_the_commands_imports_no_heavy_library():
+    # Every `langservo` call builds the whole parser: it must not pay for torch, transformers or
+    # PyBullet (seconds; they load when a command runs). OpenCV (~40 ms, via geometry) may load.
+    import subprocess
+    import sys
+
+    code = ("import sys; from langservo.cli import build_parser; build_parser(); "
+            "heavy = [m for m in ('torch', 'transformers', 'pybullet') if m in sys.modules]; "
+            "assert not heavy, heavy")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr

@@ -2,11 +2,26 @@
 
     from langservo.training import TrainConfig, load_train_config, train
     result = train(load_train_config("configs/builtin.yaml"))
+
+The names load on first access (see `langservo.lazy`).
 """
 
-from langservo.training.config import EvalSpec, ModelSpec, TrainConfig, load_train_config
-from langservo.training.loop import TrainResult, train
-from langservo.training.loss import LossConfig, clipu2net_loss, dice_loss, focal_loss
+from __future__ import annotations
 
-__all__ = ["EvalSpec", "LossConfig", "ModelSpec", "TrainConfig", "TrainResult", "clipu2net_loss", "dice_loss",
-           "focal_loss", "load_train_config", "train"]
+from typing import TYPE_CHECKING
+
+from langservo.lazy import lazy_exports
+
+_EXPORTS: dict[str, str] = {
+    "EvalSpec": "config", "ModelSpec": "config", "TrainConfig": "config", "load_train_config": "config",
+    "TrainResult": "loop", "train": "loop", "LossConfig": "loss", "clipu2net_loss": "loss", "dice_loss": "loss",
+    "focal_loss": "loss",
+}
+__all__ = sorted(_EXPORTS)
+
+if TYPE_CHECKING:
+    from .config import EvalSpec, ModelSpec, TrainConfig, load_train_config
+    from .loop import TrainResult, train
+    from .loss import LossConfig, clipu2net_loss, dice_loss, focal_loss
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
