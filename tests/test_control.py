@@ -352,3 +352,30 @@ def test_failure_stalled_reexplores_then_gives_up():
     assert off.reason == ServoStatus.MAX_ITERATIONS  # the check can be turned off
     with pytest.raises(ValueError, match="stall"):
         UIBVSConfig(stall_ratio=1.0)
+
+
+def test_predicted_errors_carry_the_servo_through_an_occlusion():
+    # The target is hidden from frame 30 on (exploration takes ~18): with `occluded` the servo follows e_k + J (q - q_k)
+    # and converges on the prediction; without it, it holds still and reports the target lost.
+    cfg = UIBVSConfig(gain=1.0, max_predicted_frames=200, max_lost_frames=5)
+
+    def hidden_after(plant, n):
+        calls = {"n": 0}
+
+        def measure():
+            calls["n"] += 1
+            return plant.measure() if calls["n"] <= n else None
+        return measure
+
+    plant = _linear(seed=13)
+    result = UIBVS(cfg).run(plant, hidden_after(plant, 30), np.full(3, 0.5), occluded=lambda: True)
+    assert result.converged and result.predicted_frames > 0
+    assert np.all(np.abs(plant.error()) < 2.0)  # the true error is small too (the plant is linear)
+    assert any(r.predicted for r in result.history) and not any(r.lost for r in result.history)
+    plant = _linear(seed=13)
+    result = UIBVS(cfg).run(plant, hidden_after(plant, 30), np.full(3, 0.5))
+    assert result.reason == ServoStatus.TARGET_LOST and result.predicted_frames == 0
+    plant = _linear(seed=13)  # the budget ends the prediction: then lost frames count as usual
+    short = UIBVS(dataclasses.replace(cfg, max_predicted_frames=2)).run(plant, hidden_after(plant, 30),
+                                                                        np.full(3, 0.5), occluded=lambda: True)
+    assert short.reason == ServoStatus.TARGET_LOST and short.predicted_frames == 2

@@ -90,6 +90,10 @@ class UIBVSConfig:
     # 0 turns the check off.
     stall_steps: int = 40
     stall_ratio: float = 0.9
+    # Occlusion: while the caller says the target is hidden (run(..., occluded=...)), servo on the error
+    # predicted from the last measurement and the Jacobian, e = e_k + J (q - q_k), for at most this
+    # many frames (0: hold still as for any lost frame). No Broyden update uses predicted errors.
+    max_predicted_frames: int = 0
 
     def __post_init__(self) -> None:
         if self.dt <= 0:
@@ -104,6 +108,8 @@ class UIBVSConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.max_reestimations < 0:
             raise ValueError("max_reestimations must be >= 0")
+        if self.max_predicted_frames < 0:
+            raise ValueError(f"max_predicted_frames must be >= 0, got {self.max_predicted_frames}")
         if self.stall_steps < 0 or not 0.0 < self.stall_ratio < 1.0:
             raise ValueError(f"stall_steps must be >= 0 and stall_ratio in (0, 1), got {self.stall_steps}, "
                              f"{self.stall_ratio}")

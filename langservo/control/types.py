@@ -33,6 +33,8 @@ class StepRecord:
             first step.
         command: velocity sent to the robot for this step (dof,), zeros when lost or converged.
         lost: True when `measure()` returned None.
+        predicted: True when `error` is not measured but predicted from the last measurement and the
+            Jacobian (the target hidden behind an occluder; see `UIBVSConfig.max_predicted_frames`).
     """
 
     iteration: int
@@ -43,6 +45,7 @@ class StepRecord:
     dq: np.ndarray
     command: np.ndarray
     lost: bool
+    predicted: bool = False
 
 
 @dataclass
@@ -62,6 +65,7 @@ class ServoResult:
     jacobian: np.ndarray | None = None
     exploration_moves: int = 0
     reestimations: int = 0
+    predicted_frames: int = 0
 
     @property
     def error_norms(self) -> np.ndarray:

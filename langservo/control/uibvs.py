@@ -45,9 +45,15 @@ class UIBVS:
         robot.command_velocity(velocity, cfg.dt)
         return velocity
 
+    def _step(self, robot: Robot, run: "_Run", e: np.ndarray) -> np.ndarray:
+        """The control law on error `e` (M,): command one step, return the command (dof,)."""
+        scaled_e = e / run.tol
+        direction = -damped_pinv(run.scaled_jacobian(), self.config.damping) @ scaled_e
+        return self._apply(robot, direction, float(np.max(np.abs(scaled_e))), run.max_velocity, run.max_step)
+
     # --- the loop -----------------------------------------------------------------------------
     def run(self, robot: Robot, measure: Measure, tolerance: np.ndarray,
-            on_step: OnStep | None = None) -> ServoResult:
+            on_step: OnStep | None = None, occluded: Callable[[], bool] | None = None) -> ServoResult:
         """Servo until every |e_i| <= tolerance_i for `settle_steps` frames, or a failure.
 
         Args:
@@ -55,6 +61,9 @@ class UIBVS:
             measure: grabs a fresh frame and returns the stacked error (M,) or None when lost.
             tolerance: (M,) per-component thresholds (px for point/line errors, sine for par).
             on_step: called with every `StepRecord` (progress bars, videos).
+            occluded: asked after a lost frame: is the target hidden behind something (rather than
+                gone)? Then, for up to `max_predicted_frames` frames, the error is predicted from the
+                last measurement and the Jacobian and the servo goes on (and may converge) on it.
         Returns:
             ServoResult; `reason` is a `ServoStatus` ("converged", "max_iterations", "diverged",
             "target_lost", "singular_jacobian", "stalled"). The robot is stopped on return.
@@ -66,15 +75,28 @@ class UIBVS:
         cfg = self.config
         q_last: np.ndarray | None = None
         e_last: np.ndarray | None = None
+        predicted = 0  # consecutive predicted frames
         for _ in range(cfg.max_iterations):
             q = robot.positions().astype(float)
             raw = measure()
+            if raw is None and q_last is not None and e_last is not None and occluded is not None \
+                    and predicted < cfg.max_predicted_frames and occluded():
+                predicted += 1
+                run.result.predicted_frames += 1
+                e = e_last + run.jacobian @ (q - q_last)
+                status = run.monitor.on_error(e)
+                if status is not None and status != ServoStatus.STALLED:  # a stall needs measurements
+                    run.record(e, q, q - q_last, np.zeros(robot.dof), predicted=True)
+                    return run.finish(status)
+                run.record(e, q, q - q_last, self._step(robot, run, e), predicted=True)
+                continue
             if raw is None:
                 run.record(None, q, np.zeros(robot.dof), hold_still(robot, cfg.dt))
                 status = run.monitor.on_lost()
                 if status is not None:
                     return run.finish(status)
                 continue
+            predicted = 0
             e = check_error(raw, run.tol.size)
             run.result.final_error = e
             dq = q - q_last if q_last is not None else np.zeros(robot.dof)
@@ -99,11 +121,7 @@ class UIBVS:
             if status is not None:
                 run.record(e, q, dq, np.zeros(robot.dof))
                 return run.finish(status)
-            scaled_e = e / run.tol
-            direction = -damped_pinv(run.scaled_jacobian(), cfg.damping) @ scaled_e
-            command = self._apply(robot, direction, float(np.max(np.abs(scaled_e))), run.max_velocity,
-                                  run.max_step)
-            run.record(e, q, dq, command)
+            run.record(e, q, dq, self._step(robot, run, e))
         return run.finish(ServoStatus.MAX_ITERATIONS)
 
 
@@ -175,10 +193,11 @@ class _Run:
         self.rejected += 1
         return self.rejected < cfg.max_rejected_updates
 
-    def record(self, error: np.ndarray | None, q: np.ndarray, dq: np.ndarray, command: np.ndarray) -> None:
+    def record(self, error: np.ndarray | None, q: np.ndarray, dq: np.ndarray, command: np.ndarray,
+               predicted: bool = False) -> None:
         norm = float(np.linalg.norm(error)) if error is not None else float("nan")
         step = StepRecord(len(self.result.history), error, norm, condition_number(self.scaled_jacobian()), q, dq,
-                          command, error is None)
+                          command, error is None, predicted)
         self.result.history.append(step)
         if self.on_step is not None:
             self.on_step(step)

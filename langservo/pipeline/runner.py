@@ -53,7 +53,8 @@ from langservo.planning import Plan
 # The paper's Panda set-up servoes at about 10 Hz; these are the controller settings tuned for it
 # (Cartesian camera-frame velocities): a gain of 1.5 /s (15% of the error per 0.1 s step) rising to
 # 3 /s near the goal, exploration moves of 1 cm / 0.06 rad that give well-conditioned Jacobians at
-# 20-35 cm from the table, and a 25 s budget per stage.
+# 20-35 cm from the table, and a 25 s budget per stage. A target that slips behind the fingers or
+# the carried object is followed on the Jacobian's prediction for up to 3 s.
 PANDA_SERVO = UIBVSConfig(
     dt=0.1,
     gain=1.5,
@@ -63,6 +64,7 @@ PANDA_SERVO = UIBVSConfig(
     divergence_steps=15,
     max_lost_frames=8,
     max_reestimations=2,
+    max_predicted_frames=30,
 )
 
 
@@ -184,6 +186,7 @@ class StageResult:
                 "iterations": int(s.iterations),
                 "exploration_moves": int(s.exploration_moves),
                 "reestimations": int(s.reestimations),
+                "predicted_frames": int(s.predicted_frames),
                 "final_error": None if s.final_error is None else [float(x) for x in s.final_error],
                 "error_norms": [None if not np.isfinite(n) else round(float(n), 4) for n in s.error_norms],
                 "jacobian_cond": [None if not np.isfinite(r.jacobian_cond) else round(float(r.jacobian_cond), 2)
@@ -343,6 +346,19 @@ class _Stage:
         p2p = [self.last_error.vector[sl] for spec, sl in self.last_error.parts if spec.kind == "p2p"]
         return bool(p2p) and float(np.linalg.norm(p2p[0])) <= radius
 
+    def target_occluded(self) -> bool:
+        """Was the target last seen touching what stands in front of it (the arm, the carried object)?
+        Then a lost frame means "hidden", and the servo may go on on the predicted error."""
+        last = self._gated if self._gated is not None else self._last_target_mask
+        occluders = [m for m in (self.self_mask, self.carried_mask) if m is not None]
+        if last is None or not occluders:
+            return False
+        import cv2
+
+        front = np.logical_or.reduce(occluders).astype(np.uint8)
+        near = cv2.dilate(front, np.ones((7, 7), np.uint8)) > 0
+        return bool((near & last).any())
+
     def _gate_target(self) -> None:
         """Clear the target map outside its gated region. What lies in front of the target (the arm,
         the carried object) cannot be target, so it is cleared first: a segmenter that spills onto
@@ -440,7 +456,7 @@ def _servo(stage: _Stage, robot: Any, axes: tuple[str, ...], config: TaskRunConf
            tolerance: np.ndarray) -> ServoResult:
     view = AxisSubsetRobot(robot, axes) if robot.control_space == "cartesian" else robot
     controller = UIBVS(config.servo_for(axes, robot.control_space))
-    return controller.run(view, stage.measure, tolerance, on_step=stage.step)
+    return controller.run(view, stage.measure, tolerance, on_step=stage.step, occluded=stage.target_occluded)
 
 
 def _image_size(image: np.ndarray) -> tuple[int, int]:
@@ -564,6 +580,9 @@ def _run_stage(stage: StageResult, env: TaskEnvironment, perception: Perception,
             notes.append("the carried object was not segmented: the gripper's point stood in for it")
         if runner.hidden_frames:
             notes.append("the target ended hidden behind the carried object (taken as aligned)")
+        if stage.servo.predicted_frames:
+            notes.append(f"the target was hidden for {stage.servo.predicted_frames} frames "
+                         "(servoed on the Jacobian's prediction)")
         stage.note = "; ".join(notes)
         if not stage.servo.converged:
             raise _AttemptFailed(stage.name, f"{stage.name} stage: servo {stage.servo.reason} after "
