@@ -14,7 +14,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-DEMO_TASK = "put the lemon in the bowl"
+# The paper's first pick-and-place row. With the built-in model and the demo's start (seed 0, top
+# view) it succeeds on this machine; "put the lemon in the bowl" (pp02) is among the rows the
+# built-in model fails (docs/results/suite.md).
+DEMO_TASK = "put the strawberry in the bowl"
 DEFAULT_SERVO_OUT = Path("runs") / "servo"
 
 
