@@ -156,17 +156,28 @@ def grasp(world: "SimWorld", pixel: tuple[float, float] | None = None, depth: fl
     return PrimitiveResult(True, "grasp: closed on an object and lifted")
 
 
+def _held_and_below(world: "SimWorld", pixel: tuple[float, float] | None, verb: str,
+                    what: str) -> "tuple[tuple[int, int], RayHit] | PrimitiveResult":
+    """The held (body, link) and what the ray through `pixel` meets past it and its contents (the
+    container / plate), or the failed result that says which is missing."""
+    held = world.robot.holding()
+    if held is None:
+        return PrimitiveResult(False, f"{verb}: nothing is held")
+    owner = _owner(world, held[0])
+    exclude = {held[0]} | (set(owner.particles) if owner else set())
+    hit = cast_near(world, pixel, 12.0 * world.camera.width / 336, exclude)
+    if hit is None or hit.body in world.static_bodies:
+        return PrimitiveResult(False, f"{verb}: no {what} on the ray through the aligned pixel")
+    return held, hit
+
+
 def place(world: "SimWorld", pixel: tuple[float, float] | None = None, clearance: float = 0.01) -> PrimitiveResult:
     """Carry the held object over the container seen through `pixel`, lower it, open, retract."""
     robot = world.robot
-    held = robot.holding()
-    if held is None:
-        return PrimitiveResult(False, "place: nothing is held")
-    carried = _owner(world, held[0])
-    exclude = {held[0]} | (set(carried.particles) if carried else set())
-    hit = cast_near(world, pixel, 12.0 * world.camera.width / 336, exclude)
-    if hit is None or hit.body in world.static_bodies:
-        return PrimitiveResult(False, "place: no container on the ray through the aligned pixel")
+    found = _held_and_below(world, pixel, "place", "container")
+    if isinstance(found, PrimitiveResult):
+        return found
+    held, hit = found
     c_lo, c_hi = _aabb(world, hit.body)
     o_lo, o_hi = _aabb(world, held[0])
     centre = (o_lo + o_hi) / 2
@@ -228,14 +239,10 @@ def pour(world: "SimWorld", pixel: tuple[float, float] | None = None, tilt: floa
          height: float = 0.1, duration: float = 2.0) -> PrimitiveResult:
     """Move the held bottle's mouth above the plate point seen through `pixel`, then tilt it."""
     robot = world.robot
-    held = robot.holding()
-    if held is None:
-        return PrimitiveResult(False, "pour: nothing is held")
-    bottle = _owner(world, held[0])
-    exclude = {held[0]} | (set(bottle.particles) if bottle else set())
-    hit = cast_near(world, pixel, 12.0 * world.camera.width / 336, exclude)
-    if hit is None or hit.body in world.static_bodies:
-        return PrimitiveResult(False, "pour: no plate on the ray through the aligned pixel")
+    found = _held_and_below(world, pixel, "pour", "plate")
+    if isinstance(found, PrimitiveResult):
+        return found
+    held, hit = found
     lo, hi = _aabb(world, held[0])
     mouth = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2]])
     hand = robot.hand_pose()
