@@ -16,7 +16,11 @@ BUILTIN = ROOT / "langservo" / "segmentation" / "builtin"
 def test_builtin_recipe_parses_and_targets_the_package_folder():
     cfg = load_train_config(ROOT / "configs" / "builtin.yaml")
     assert Path(cfg.export_dir) == Path("langservo/segmentation/builtin")
-    assert cfg.data.name == "sim" and cfg.evaluation.split == "test"
+    # simulated data only: the scene dataset first (its test split gives the headline numbers), then
+    # the place-stage views
+    assert cfg.data.name == "mix" and cfg.evaluation.split == "test"
+    assert [p.name for p in cfg.data.parts] == ["sim"] * len(cfg.data.parts)
+    assert cfg.data.parts[0].root == "runs/sim-builtin"
     assert cfg.model.compact is not None and cfg.model.build_tokenizer
     assert cfg.model.freeze_backbone is None  # compact() trains the backbone
     assert cfg.max_minutes is not None and cfg.max_minutes <= 180  # the 3 h budget
