@@ -88,3 +88,40 @@ def test_merge_runs_builds_one_table_and_refuses_double_modes(tmp_path):
     assert len(json.loads((tmp_path / "out" / "results.json").read_text())) == 6
     with pytest.raises(ValueError, match="both"):
         merge_runs([a, a], tmp_path / "out2")
+
+
+def test_worker_shares_interleave_the_targets():
+    from langservo.pipeline.suite import worker_shares
+
+    shares = worker_shares(SuiteConfig(tasks=("rg01", "rg02", "rg03", "pp01", "po03")), 2)
+    assert [s.tasks for s in shares] == [("rg01", "rg03", "po03"), ("rg02", "pp01")]
+    assert [s.out_dir.name for s in shares] == ["1-of-2", "2-of-2"]
+    assert len(worker_shares(SuiteConfig(tasks=("rg01",)), 4)) == 1  # never an empty share
+    assert len(worker_shares(SuiteConfig(), 3)) == 3
+    with pytest.raises(ValueError, match="workers"):
+        worker_shares(SuiteConfig(), 0)
+    from langservo.cli import main
+
+    assert main(["suite", "--workers", "0", "--tasks", "rg01"]) == 2
+
+
+@pytest.mark.e2e
+def test_parallel_suite_matches_the_serial_one_and_resumes(tmp_path):
+    pytest.importorskip("pybullet")
+    from langservo.pipeline.suite import run_suite_parallel
+
+    tasks = ("rg01", "rg02")
+    serial = SuiteConfig(perceptions=("oracle",), tasks=tasks, attempts=1, out_dir=tmp_path / "serial", image_size=128)
+    run_suite(serial, log=lambda line: None)
+    parallel = SuiteConfig(perceptions=("oracle",), tasks=tasks, attempts=1, out_dir=tmp_path / "par", image_size=128)
+    summary = run_suite_parallel(parallel, 2)  # real processes, one simulator each
+    assert summary["targets_run"] == {"oracle": 2}
+    par = json.loads((tmp_path / "par" / "results.json").read_text())
+    ser = json.loads((tmp_path / "serial" / "results.json").read_text())
+    key = lambda r: (r["task"], r["attempt"], r["seed"], r["success"], r["start"]["start_joints"])  # noqa: E731
+    assert sorted(map(key, par)) == sorted(map(key, ser))  # each attempt's scene: (seed, task, attempt) only
+    assert (tmp_path / "par" / "suite.md").is_file() and (tmp_path / "par" / "workers" / "2-of-2").is_dir()
+    before = (tmp_path / "par" / "workers" / "1-of-2" / "results.json").read_text()
+    run_suite_parallel(parallel, 2)  # nothing left to do: the shares' logs are kept as they were
+    assert (tmp_path / "par" / "workers" / "1-of-2" / "results.json").read_text() == before
+    assert len(json.loads((tmp_path / "par" / "results.json").read_text())) == 2

@@ -185,7 +185,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 # --- suite -----------------------------------------------------------------------------------
 def _cmd_suite(args: argparse.Namespace) -> int:
     from langservo.pipeline.frontends import PerceptionSetupError
-    from langservo.pipeline.suite import SuiteConfig, merge_runs, run_suite
+    from langservo.pipeline.suite import SuiteConfig, merge_runs, run_suite, run_suite_parallel
 
     if args.merge:
         try:
@@ -203,8 +203,14 @@ def _cmd_suite(args: argparse.Namespace) -> int:
     except (ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if args.workers < 1:
+        print(f"error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
+        return 2
     try:
-        summary = run_suite(config, log=lambda line: print(line, flush=True))
+        if args.workers > 1:
+            summary = run_suite_parallel(config, args.workers)
+        else:
+            summary = run_suite(config, log=lambda line: print(line, flush=True))
     except PerceptionSetupError as exc:
         print(f"error: {exc}", file=sys.stderr)
         print("stopped before the robot moved", file=sys.stderr)
@@ -280,6 +286,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     u.add_argument("--out", metavar="DIR", default=str(Path("docs") / "results" / "runs" / "latest"),
                    help="output folder (default docs/results/runs/latest)")
     u.add_argument("--video", action="store_true", help="write a video per attempt under OUT/videos/")
+    u.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="processes, each over an interleaved share of the targets (default 1; rerun with the "
+                        "same N to resume; give --threads so that N x threads <= cores)")
     u.add_argument("--merge", nargs="+", metavar="RUN_DIR",
                    help="run nothing: merge the results.json of these runs (one per mode) into OUT's table")
     _common(u, None)

@@ -12,9 +12,10 @@ the table is rewritten (`report.write_report`: `suite.md`, `suite.json`, `suite.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,7 +25,7 @@ import numpy as np
 from langservo.pipeline.environment import SimTaskEnvironment, environment_facts, make_sim_world
 from langservo.pipeline.frontends import PERCEPTION_MODES, PerceptionFactory
 from langservo.pipeline.report import write_report
-from langservo.pipeline.results import AttemptLog
+from langservo.pipeline.results import AttemptLog, write_json_atomic
 from langservo.pipeline.runner import TaskResult, TaskRunConfig, run_task
 from langservo.pipeline.scoring import attempts_needed
 from langservo.suite import TaskRow, get_task, load_tasks
@@ -170,12 +171,62 @@ def run_suite(config: SuiteConfig, log: Callable[[str], None] = print,
     finally:
         if own_world:
             world.close()
+    return _summary(attempts_log, acc, meta, paths)
+
+
+def _summary(log: AttemptLog, acc: Mapping[int, float], meta: dict[str, Any],
+             paths: Mapping[str, Path]) -> dict[str, Any]:
+    """What `run_suite` returns: the table's paths and, per mode, the average success and targets run."""
     from langservo.pipeline.report import summarize
 
-    summary = summarize(attempts_log, planner_row_acc=acc, meta=meta)
+    summary = summarize(log, planner_row_acc=acc, meta=meta)
     return {"paths": {k: str(v) for k, v in paths.items()},
             "average_success": {m: d["average_success"] for m, d in summary["modes"].items()},
             "targets_run": {m: d["targets_run"] for m, d in summary["modes"].items()}}
+
+
+def worker_shares(config: SuiteConfig, workers: int) -> list[SuiteConfig]:
+    """`config` split into at most `workers` interleaved shares of its targets (neighbouring rows of the
+    table cost alike, so interleaving balances the load), each resumable in OUT/workers/<k>-of-<n>/."""
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    ids = [r.id for r in config.rows()]
+    shares = [tuple(ids[k::workers]) for k in range(workers) if ids[k::workers]]
+    out = Path(config.out_dir) / "workers"
+    return [dataclasses.replace(config, tasks=share, out_dir=out / f"{k + 1}-of-{len(shares)}")
+            for k, share in enumerate(shares)]
+
+
+def _run_share(config: SuiteConfig) -> None:
+    run_suite(config, log=lambda line: print(line, flush=True))
+
+
+def run_suite_parallel(config: SuiteConfig, workers: int) -> dict[str, Any]:
+    """`run_suite` in `workers` processes, each with its own simulator (and model), over interleaved
+    shares of the targets; their attempts are merged into OUT/results.json and OUT's table.
+
+    Resumable like `run_suite` when rerun with the same `workers` (each share keeps its own log in
+    OUT/workers/). Results do not depend on the number of workers: every attempt's scene comes from
+    (seed, task, attempt) alone. Give model perception `threads` so that workers x threads <= cores.
+    """
+    import multiprocessing as mp
+
+    shares = worker_shares(config, workers)
+    if len(shares) == 1:
+        return run_suite(config)
+    # Fail here, before any process starts or any robot moves, if a model cannot be loaded.
+    for mode in config.perceptions:
+        PerceptionFactory(mode, config.model_dir, config.dtype, threads=config.threads).prepare()
+    with mp.get_context("spawn").Pool(len(shares)) as pool:
+        pool.map(_run_share, shares, chunksize=1)
+    out = Path(config.out_dir)
+    merged = AttemptLog(out / "results.json")
+    merged.records = [r for share in shares for r in AttemptLog(Path(share.out_dir) / "results.json").records]
+    write_json_atomic(merged.path, merged.records)
+    acc = planner_row_accuracy()
+    meta = {**_meta(config), "workers": len(shares)}
+    paths = write_report(merged, out, planner_row_acc=acc, meta=_run_meta(merged, meta))
+    return _summary(merged, acc, meta, paths)
 
 
 def merge_runs(run_dirs: Sequence[Path], out_dir: Path, meta: dict[str, Any] | None = None) -> dict[str, Path]:
@@ -206,8 +257,6 @@ def merge_runs(run_dirs: Sequence[Path], out_dir: Path, meta: dict[str, Any] | N
     merged.records = []
     for r in records:
         merged.records.append(r)
-    from langservo.pipeline.results import write_json_atomic
-
     write_json_atomic(merged.path, merged.records)
     return write_report(merged, out_dir, planner_row_acc=planner_row_accuracy(),
                         meta={**(meta or {}), "runs": runs_meta})
