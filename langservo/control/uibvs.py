@@ -83,12 +83,13 @@ class UIBVS:
                     and predicted < cfg.max_predicted_frames and occluded():
                 predicted += 1
                 run.result.predicted_frames += 1
-                e = e_last + run.jacobian @ (q - q_last)
+                dq = q - q_last
+                e = e_last + run.jacobian @ dq
                 status = run.monitor.on_error(e)
                 if status is not None and status != ServoStatus.STALLED:  # a stall needs measurements
-                    run.record(e, q, q - q_last, np.zeros(robot.dof), predicted=True)
+                    run.record(e, q, dq, np.zeros(robot.dof), predicted=True)
                     return run.finish(status)
-                run.record(e, q, q - q_last, self._step(robot, run, e), predicted=True)
+                run.record(e, q, dq, self._step(robot, run, e), predicted=True)
                 continue
             if raw is None:
                 run.record(None, q, np.zeros(robot.dof), hold_still(robot, cfg.dt))

@@ -8,26 +8,25 @@ import cv2
 import numpy as np
 
 
-def read_rgb(path: str | Path) -> np.ndarray:
-    """(H, W, 3) uint8 RGB; greyscale and RGBA are converted. Raises FileNotFoundError / ValueError."""
+def _imread(path: str | Path, flags: int, what: str) -> np.ndarray:
+    """cv2.imread with clear errors for a missing file and an undecodable one."""
     p = Path(path)
     if not p.is_file():
-        raise FileNotFoundError(f"image not found: {p}")
-    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        raise FileNotFoundError(f"{what} not found: {p}")
+    img = cv2.imread(str(p), flags)
     if img is None:
-        raise ValueError(f"cannot decode image {p} (corrupt or not an image)")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        raise ValueError(f"cannot decode {what} {p} (corrupt or not an image)")
+    return img
+
+
+def read_rgb(path: str | Path) -> np.ndarray:
+    """(H, W, 3) uint8 RGB; greyscale and RGBA are converted. Raises FileNotFoundError / ValueError."""
+    return cv2.cvtColor(_imread(path, cv2.IMREAD_COLOR, "image"), cv2.COLOR_BGR2RGB)
 
 
 def read_mask(path: str | Path, threshold: int = 127) -> np.ndarray:
     """(H, W) bool from a greyscale (or colour) PNG: pixels above ``threshold`` are foreground."""
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"mask not found: {p}")
-    m = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-    if m is None:
-        raise ValueError(f"cannot decode mask {p}")
-    return m > threshold
+    return _imread(path, cv2.IMREAD_GRAYSCALE, "mask") > threshold
 
 
 def write_png(path: str | Path, array: np.ndarray) -> None:

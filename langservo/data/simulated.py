@@ -237,11 +237,12 @@ def generate(out: str | Path, cfg: DatagenConfig, workers: int = 1, progress: bo
     out.mkdir(parents=True, exist_ok=True)
     index_path = out / "index.json"
     if index_path.is_file():
-        old = json.loads(index_path.read_text())
-        # Settings added later (held_fraction) count at their defaults for datasets made before them.
-        known = {**_config_dict(DatagenConfig(n=cfg.n)), **old.get("config", {})} if old.get("config") else None
-        if known and known != _config_dict(cfg):
-            raise ValueError(f"{out} holds a dataset generated with other settings {old['config']}; "
+        old = json.loads(index_path.read_text()).get("config")
+        if old:
+            # Settings added later (held_fraction) count at their defaults for datasets made before them.
+            old = {**_config_dict(DatagenConfig(n=cfg.n)), **old}
+        if old and old != _config_dict(cfg):
+            raise ValueError(f"{out} holds a dataset generated with other settings {old}; "
                              "use another --out or the same settings")
     # Record the settings before rendering so that a resumed run with other settings is refused.
     _atomic_bytes(index_path, lambda fh: fh.write(json.dumps(

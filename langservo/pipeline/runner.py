@@ -337,10 +337,7 @@ class _Stage:
             return False
         if self.last_error is None:
             return False
-        import cv2
-
-        near = cv2.dilate(self.carried_mask.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
-        if not (near & self._last_target_mask).any():
+        if not _touching(self._last_target_mask, [self.carried_mask], 2):
             return False
         radius = float(np.sqrt(self.carried_mask.sum() / np.pi))
         p2p = [self.last_error.vector[sl] for spec, sl in self.last_error.parts if spec.kind == "p2p"]
@@ -351,13 +348,7 @@ class _Stage:
         Then a lost frame means "hidden", and the servo may go on on the predicted error."""
         last = self._gated if self._gated is not None else self._last_target_mask
         occluders = [m for m in (self.self_mask, self.carried_mask) if m is not None]
-        if last is None or not occluders:
-            return False
-        import cv2
-
-        front = np.logical_or.reduce(occluders).astype(np.uint8)
-        near = cv2.dilate(front, np.ones((7, 7), np.uint8)) > 0
-        return bool((near & last).any())
+        return last is not None and _touching(last, occluders, 3)
 
     def _gate_target(self) -> None:
         """Clear the target map outside its gated region. What lies in front of the target (the arm,
@@ -367,7 +358,8 @@ class _Stage:
         for mask in (self.self_mask, self.carried_mask):
             if mask is not None:
                 target = np.where(mask, 0.0, target)
-        gated, region = gate_region(target, self.threshold, self._gated, self.gate or GateConfig())
+        assert self.gate is not None  # measure() gates only when a gate is configured
+        gated, region = gate_region(target, self.threshold, self._gated, self.gate)
         if region.any():
             self._gated = region
         self.last_maps["target"] = gated
@@ -427,6 +419,17 @@ class _Stage:
         self.on_step(StepEvent(self.name, record, self.last_image, dict(self.last_maps),
                                dict(self.interaction.features), self.last_error,
                                list(self.interaction.specs)))
+
+
+def _touching(region: np.ndarray, occluders: Sequence[np.ndarray], gap_px: int) -> bool:
+    """Does the (H, W) bool `region` come within `gap_px` px of any of the (H, W) bool `occluders`?"""
+    if not occluders:
+        return False
+    import cv2
+
+    front = np.logical_or.reduce(list(occluders)).astype(np.uint8)
+    k = 2 * gap_px + 1
+    return bool(((cv2.dilate(front, np.ones((k, k), np.uint8)) > 0) & region).any())
 
 
 def fill_occluded(target: np.ndarray, occluder: np.ndarray, threshold: float = 0.5) -> np.ndarray:
