@@ -160,6 +160,27 @@ def test_output_shapes_dtypes_and_broadcast(tiny_cfg: CLIPU2NetConfig, variant: 
         torch.testing.assert_close(out.logits, single, atol=1e-4, rtol=1e-4)
 
 
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_prompts_shared_over_several_images(tiny_cfg: CLIPU2NetConfig, variant: str) -> None:
+    """image_index maps K prompts onto B images: the same logits as each prompt on its own image copy."""
+    model = tiny_model(dataclasses.replace(tiny_cfg, variant=variant))
+    pixels = torch.randn(2, 3, SIZE, SIZE)
+    index = torch.tensor([1, 0, 1, 1])
+    with torch.no_grad():
+        text = model.encode_text(**model.tokenize(["the lemon", "the red mug", "a bowl", "the handle of the mug"]))
+        shared = model(pixels, text, index).logits
+        single = model(pixels[index], text).logits
+        assert shared.shape == (4, 5, SIZE, SIZE)
+        torch.testing.assert_close(shared, single, atol=1e-4, rtol=1e-4)
+        visual = model.encode_image(pixels)
+        with pytest.raises(ValueError, match="image_index must be"):
+            model.decode(visual, text, torch.tensor([0, 1]))
+        with pytest.raises(ValueError, match=r"values must be in \[0, 2\)"):
+            model.decode(visual, text, torch.tensor([0, 1, 2, 0]))
+        with pytest.raises(ValueError, match="or give image_index"):
+            model.decode(model.encode_image(torch.randn(3, 3, SIZE, SIZE)), text[:2])
+
+
 def test_bf16_autocast_forward(tiny_cfg: CLIPU2NetConfig) -> None:
     model = tiny_model(tiny_cfg)
     with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):

@@ -133,6 +133,53 @@ def test_resume_is_exact(sim_root, tmp_path):
     assert done.step == 4 and done.losses == []
 
 
+def test_grouped_view_keeps_each_image_with_its_own_tasks(sim_root):
+    from langservo.data.registry import build_dataset
+    from langservo.data.transforms import ReferringTransform, TransformConfig, collate_groups
+    from langservo.training.stream import GroupedTrainingView
+
+    ds = build_dataset(DatasetSpec(name="sim", root=str(sim_root), negative_prob=0.0))
+    groups = ds.image_groups()
+    assert sum(len(g) for g in groups) == len(ds) and max(len(g) for g in groups) == 3
+    view = GroupedTrainingView(ds, groups, ReferringTransform(TransformConfig(image_size=32, flip_prob=0.5)),
+                               seed=1, prompts_per_image=2)
+    items = [view[(0, g)] for g in range(len(groups))]
+    assert [it["phrases"] for it in items] == [view[(0, g)]["phrases"] for g in range(len(groups))]  # replayable
+    for g, it in zip(groups, items):
+        assert len(it["phrases"]) == min(2, len(g)) and it["masks"].shape[1:] == (1, 32, 32)
+        # every task's mask lies on its own image's objects (the fixture's background is one grey, as in
+        # the corner pixel), so masks were flipped together with their image
+        px = it["pixel_values"]
+        fg = (px - px[:, :1, :1]).abs().sum(0) > 1e-3
+        for m in it["masks"]:
+            assert (m[0] > 0.5).sum() > 0 and ((m[0] > 0.5) & ~fg).sum() == 0
+    batch = collate_groups(items[:3])
+    n = sum(len(it["phrases"]) for it in items[:3])
+    assert batch["pixel_values"].shape == (3, 3, 32, 32) and batch["mask"].shape == (n, 1, 32, 32)
+    assert batch["image_index"].tolist() == [i for i, it in enumerate(items[:3]) for _ in it["phrases"]]
+    with pytest.raises(ValueError, match="prompts_per_image"):
+        TrainConfig(prompts_per_image=0)
+
+
+def test_grouped_training_counts_tasks_and_resumes_exactly(sim_root, tmp_path):
+    out = tmp_path / "grouped"
+    kw = dict(prompts_per_image=3, batch_size=2, micro_batch_size=1)
+    straight = train(tiny_config(sim_root, out, **kw))
+    assert straight.step == 4 and straight.samples_seen > 4 * 2  # more tasks than images per step
+    ckpts = out / "checkpoints"
+    final = _weights(ckpts / "step-0000004")
+    import shutil
+
+    shutil.rmtree(ckpts / "step-0000004")
+    (ckpts / "latest").write_text("step-0000002\n")
+    resumed = train(tiny_config(sim_root, out, **kw))
+    assert resumed.step == 4 and resumed.samples_seen == straight.samples_seen
+    assert resumed.losses[-1][1] == pytest.approx(straight.losses[-1][1], rel=1e-5)
+    again = _weights(ckpts / "step-0000004")
+    for k in final:
+        assert torch.allclose(final[k], again[k], atol=1e-6), k
+
+
 def test_time_limit_checkpoints_and_stops(sim_root, tmp_path):
     res = train(tiny_config(sim_root, tmp_path / "t", max_steps=50, max_minutes=0.0))
     assert res.stopped_early and res.step == 1

@@ -20,7 +20,8 @@ def _free_port() -> int:
 
 
 @pytest.mark.e2e
-def test_two_cpu_processes_keep_identical_parameters(tmp_path):
+@pytest.mark.parametrize("prompts_per_image", [1, 3])
+def test_two_cpu_processes_keep_identical_parameters(tmp_path, prompts_per_image):
     from fixtures.ddp_worker import run_rank
 
     root = make_sim(tmp_path / "sim", size=32, n=10)
@@ -28,7 +29,15 @@ def test_two_cpu_processes_keep_identical_parameters(tmp_path):
     results.mkdir()
     # spawned children import the fixtures package from the tests folder
     sys.path.insert(0, str(Path(__file__).parent))
-    mp.spawn(run_rank, args=(2, _free_port(), str(root), str(tmp_path / "run"), str(results)), nprocs=2, join=True)
+    mp.spawn(run_rank, args=(2, _free_port(), str(root), str(tmp_path / "run"), str(results), prompts_per_image),
+             nprocs=2, join=True)
+    counts = {int((results / f"samples{r}.txt").read_text()) for r in (0, 1)}
+    assert len(counts) == 1  # both ranks count the tasks of all ranks
+    (tasks,) = counts
+    if prompts_per_image == 1:
+        assert tasks == 2 * 4  # two steps of batch 4
+    else:
+        assert tasks > 2 * 4  # batch 4 counts images, each with up to 3 tasks
     a = safetensors.torch.load_file(str(results / "rank0.safetensors"))
     b = safetensors.torch.load_file(str(results / "rank1.safetensors"))
     assert a.keys() == b.keys()

@@ -8,6 +8,7 @@ augmentation for those phrases and teaches the model what the words mean.
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -53,10 +54,21 @@ def resize_pair(image: np.ndarray, mask: np.ndarray, size: int) -> tuple[np.ndar
     h, w = mask.shape
     if (h, w) == (size, size):
         return image, mask.astype(np.float32)
-    interp = cv2.INTER_AREA if size < min(h, w) else cv2.INTER_LINEAR
-    img = cv2.resize(image, (size, size), interpolation=interp)
-    m = cv2.resize(mask.astype(np.float32), (size, size), interpolation=interp)
-    return img, np.clip(m, 0.0, 1.0)
+    img = cv2.resize(image, (size, size), interpolation=_interpolation(h, w, size))
+    return img, resize_mask(mask, size)
+
+
+def _interpolation(h: int, w: int, size: int) -> int:
+    return cv2.INTER_AREA if size < min(h, w) else cv2.INTER_LINEAR
+
+
+def resize_mask(mask: np.ndarray, size: int) -> np.ndarray:
+    """(H, W) mask -> (size, size) float32 in [0, 1], resized as ``resize_pair`` does."""
+    h, w = mask.shape
+    if (h, w) == (size, size):
+        return mask.astype(np.float32)
+    m = cv2.resize(mask.astype(np.float32), (size, size), interpolation=_interpolation(h, w, size))
+    return np.clip(m, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -86,13 +98,25 @@ class ReferringTransform:
         self.config = config
 
     def __call__(self, sample: ReferringSample, rng: np.random.Generator | None = None) -> dict:
-        image, mask = resize_pair(sample.image, sample.mask, self.config.image_size)
-        phrase = sample.phrase
+        out = self.group([sample], rng)
+        return {"pixel_values": out["pixel_values"], "mask": out["masks"][0], "phrase": out["phrases"][0],
+                "negative": out["negatives"][0]}
+
+    def group(self, samples: Sequence[ReferringSample], rng: np.random.Generator | None = None) -> dict:
+        """Several tasks on one image, augmented alike (one flip, one jitter draw) so that they can share
+        one image encoding: ``dict(pixel_values (3,S,S), masks (P,1,S,S), phrases list[str],
+        negatives list[bool])``. The image is taken from ``samples[0]``."""
+        if not samples:
+            raise ValueError("a group needs at least one sample")
+        size = self.config.image_size
+        image, mask0 = resize_pair(samples[0].image, samples[0].mask, size)
+        masks = [mask0] + [resize_mask(s.mask, size) for s in samples[1:]]
+        phrases = [s.phrase for s in samples]
         if rng is not None:
             if rng.random() < self.config.flip_prob:
                 image = image[:, ::-1]
-                mask = mask[:, ::-1]
-                phrase = swap_left_right(phrase)
+                masks = [m[:, ::-1] for m in masks]
+                phrases = [swap_left_right(p) for p in phrases]
             if self.config.jitter > 0:
                 j = self.config.jitter
                 gain = 1.0 + rng.uniform(-j, j)
@@ -100,10 +124,25 @@ class ReferringTransform:
                 image = np.clip(image.astype(np.float32) * gain + bias, 0, 255).astype(np.uint8)
         return {
             "pixel_values": normalize_image(image, self.config.mean, self.config.std),
-            "mask": torch.from_numpy(np.ascontiguousarray(mask, dtype=np.float32))[None],
-            "phrase": phrase,
-            "negative": bool(sample.negative),
+            "masks": torch.from_numpy(np.ascontiguousarray(np.stack(masks), dtype=np.float32))[:, None],
+            "phrases": phrases,
+            "negatives": [bool(s.negative) for s in samples],
         }
+
+
+def collate_groups(groups: list[dict]) -> dict:
+    """Stack ``ReferringTransform.group`` outputs of G images with P_g tasks each: pixel_values (G,3,S,S),
+    mask (sum P_g,1,S,S), phrase list[str], negative (sum P_g,) bool, image_index (sum P_g,) long (the
+    image of each task)."""
+    if not groups:
+        raise ValueError("cannot collate an empty batch")
+    return {
+        "pixel_values": torch.stack([g["pixel_values"] for g in groups]),
+        "mask": torch.cat([g["masks"] for g in groups]),
+        "phrase": [p for g in groups for p in g["phrases"]],
+        "negative": torch.tensor([n for g in groups for n in g["negatives"]]),
+        "image_index": torch.tensor([i for i, g in enumerate(groups) for _ in g["phrases"]], dtype=torch.long),
+    }
 
 
 def collate(items: list[dict]) -> dict:

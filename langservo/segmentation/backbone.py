@@ -34,6 +34,15 @@ class VisualFeatures:
     def batch_size(self) -> int:
         return int(self.tokens.shape[0])
 
+    def select(self, image_index: torch.Tensor) -> "VisualFeatures":
+        """The features of images ``image_index`` (K,) in that order (repeats allowed): a batch of K."""
+        return VisualFeatures(
+            pixel_values=self.pixel_values.index_select(0, image_index),
+            tokens=self.tokens.index_select(0, image_index),
+            activations=tuple(a.index_select(0, image_index) for a in self.activations),
+            grid=self.grid,
+        )
+
 
 def hf_cache_dir() -> str:
     """The folder where transformers looks for downloaded checkpoints."""

@@ -142,10 +142,16 @@ class U2NetDecoder(nn.Module):
             dec3=self.dec3.image_term(e3, self.dec3.conv_in.conv.in_channels - c),
         )
 
-    def forward(self, visual: VisualFeatures, fused: torch.Tensor) -> torch.Tensor:
-        """(B images, K fused token sets) -> (K, 5, S, S) logits, float32 (also under autocast)."""
+    def forward(self, visual: VisualFeatures, fused: torch.Tensor, image_index: torch.Tensor | None = None
+                ) -> torch.Tensor:
+        """(B images, K fused token sets) -> (K, 5, S, S) logits, float32 (also under autocast).
+
+        Prompt k reads image ``image_index[k]`` ((K,) long; None: B == K or B == 1). The image terms are
+        computed on the B images either way and only then gathered to the K prompts."""
         size = tuple(visual.pixel_values.shape[-2:])
         terms = self.image_terms(visual)
+        if image_index is not None:
+            terms = ImageTerms(*(t.index_select(0, image_index) for t in (terms.dec1, terms.dec2, terms.dec3)))
         # (K, D, h, w), copied channels-last so that the per-prompt convolutions and resizes below all
         # stay in oneDNN's fast NHWC layout (an NCHW operand anywhere converts the whole chain).
         x_l = tokens_to_map(fused[:, 1:], visual.grid).contiguous(memory_format=torch.channels_last)
@@ -173,8 +179,11 @@ class CoarseDecoder(nn.Module):
         self.sides = nn.ModuleList(nn.Linear(d, 1) for _ in range(4))  # S1, S2, S3, S4
         self.fuse = nn.Conv2d(4, 1, 1)
 
-    def forward(self, visual: VisualFeatures, fused: torch.Tensor) -> torch.Tensor:
+    def forward(self, visual: VisualFeatures, fused: torch.Tensor, image_index: torch.Tensor | None = None
+                ) -> torch.Tensor:
         size = tuple(visual.pixel_values.shape[-2:])
+        if image_index is not None:
+            visual = visual.select(image_index)
         # The projections of 1 image's activations broadcast in the sum with the K-prompt chain.
         levels = self.tokens(visual.activations, start=fused[:, 1:])  # blocks (3, 6, 9) -> S1, S2, S3
         maps = [tokens_to_map(head(x), visual.grid) for head, x in zip(self.sides, [*levels, fused[:, 1:]])]
@@ -193,8 +202,9 @@ class ExtremeDecoder(nn.Module):
         super().__init__()
         self.head = nn.Conv2d(cfg.fusion_dim, 1, 1)
 
-    def forward(self, visual: VisualFeatures, fused: torch.Tensor) -> torch.Tensor:
-        size = tuple(visual.pixel_values.shape[-2:])
+    def forward(self, visual: VisualFeatures, fused: torch.Tensor, image_index: torch.Tensor | None = None
+                ) -> torch.Tensor:
+        size = tuple(visual.pixel_values.shape[-2:])  # the head reads the fused tokens only: no gather needed
         s = resize(self.head(tokens_to_map(fused[:, 1:], visual.grid)), size)
         return s.expand(-1, N_OUTPUTS, -1, -1)
 

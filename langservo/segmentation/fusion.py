@@ -81,13 +81,17 @@ class MaskedFusion(nn.Module):
         self.layers = nn.ModuleList(TransformerLayer(dim, heads, mlp_ratio) for _ in range(layers))
         self.norm = nn.LayerNorm(dim)
 
-    def forward(self, text: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
-        """text (K, Dt), tokens (B, L, Dv) with B == K or B == 1 (broadcast) -> (K, 1 + L, D)."""
-        if tokens.shape[0] not in (1, text.shape[0]):
-            raise ValueError(f"image batch {tokens.shape[0]} must be 1 or equal to the prompt count {text.shape[0]}")
+    def forward(self, text: torch.Tensor, tokens: torch.Tensor, image_index: torch.Tensor | None = None) -> torch.Tensor:
+        """text (K, Dt), tokens (B, L, Dv) -> (K, 1 + L, D). Prompt k reads image ``image_index[k]``
+        (image_index: (K,) long); without it B must be K (one image per prompt) or 1 (broadcast)."""
+        if image_index is None and tokens.shape[0] not in (1, text.shape[0]):
+            raise ValueError(f"image batch {tokens.shape[0]} must be 1 or equal to the prompt count {text.shape[0]}"
+                             " (or give image_index)")
         t = self.proj_text(text).unsqueeze(1)  # (K, 1, D)
-        v = self.proj_image(tokens)  # (B, L, D)
-        if v.shape[0] != t.shape[0]:
+        v = self.proj_image(tokens)  # (B, L, D), projected once per image
+        if image_index is not None:
+            v = v.index_select(0, image_index)
+        elif v.shape[0] != t.shape[0]:
             v = v.expand(t.shape[0], -1, -1)
         x = torch.cat([t, v], dim=1)
         for layer in self.layers:

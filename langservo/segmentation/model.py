@@ -131,17 +131,28 @@ class CLIPU2Net(nn.Module):
         """(B, 3, S, S) CLIP-normalised pixels -> VisualFeatures. Run once per image for any prompt count."""
         return self.backbone.encode_image(pixel_values)
 
-    def decode(self, visual: VisualFeatures, text_embeds: torch.Tensor) -> CLIPU2NetOutput:
-        """VisualFeatures of B images and (K, text_dim) text embeddings (B == K, or B == 1 broadcast)
-        -> CLIPU2NetOutput with logits (K, 5, S, S)."""
+    def decode(self, visual: VisualFeatures, text_embeds: torch.Tensor, image_index: torch.Tensor | None = None
+               ) -> CLIPU2NetOutput:
+        """VisualFeatures of B images and (K, text_dim) text embeddings -> CLIPU2NetOutput with logits
+        (K, 5, S, S). Prompt k is about image ``image_index[k]`` ((K,) long, values in [0, B)); without
+        ``image_index``, B == K (prompt k, image k) or B == 1 (every prompt about the one image).
+        Image-only work runs once per image whichever way the prompts share the images."""
         if text_embeds.ndim != 2:
             raise ValueError(f"text_embeds must be (K, text_dim), got {tuple(text_embeds.shape)}")
-        fused = self.fusion(text_embeds, visual.tokens)
-        logits = self.decoder(visual, fused)
+        if image_index is not None:
+            image_index = image_index.to(device=text_embeds.device, dtype=torch.long)
+            if image_index.shape != (text_embeds.shape[0],):
+                raise ValueError(f"image_index must be ({text_embeds.shape[0]},) for {text_embeds.shape[0]} prompts, "
+                                 f"got {tuple(image_index.shape)}")
+            if len(image_index) and not (0 <= int(image_index.min()) and int(image_index.max()) < visual.batch_size):
+                raise ValueError(f"image_index values must be in [0, {visual.batch_size}) for {visual.batch_size} images")
+        fused = self.fusion(text_embeds, visual.tokens, image_index)
+        logits = self.decoder(visual, fused, image_index)
         return CLIPU2NetOutput(logits=logits, active=ACTIVE_OUTPUTS[self.config.decoder])
 
-    def forward(self, pixel_values: torch.Tensor, text_embeds: torch.Tensor) -> CLIPU2NetOutput:
-        return self.decode(self.encode_image(pixel_values), text_embeds)
+    def forward(self, pixel_values: torch.Tensor, text_embeds: torch.Tensor,
+                image_index: torch.Tensor | None = None) -> CLIPU2NetOutput:
+        return self.decode(self.encode_image(pixel_values), text_embeds, image_index)
 
     # --- bookkeeping ------------------------------------------------------------------------
     @property

@@ -60,9 +60,9 @@ def _train(args: argparse.Namespace) -> int:
         device = result.model.device
         info = {
             "step": result.step,
-            "samples_seen": result.step * config.batch_size,
+            "samples_seen": result.samples_seen,
             "elapsed_s": round(result.elapsed_s, 1),
-            "images_per_s": round(result.step * config.batch_size / max(result.elapsed_s, 1e-9), 2),
+            "images_per_s": round(result.samples_seen / max(result.elapsed_s, 1e-9), 2),
             "final_loss": sum(losses) / len(losses) if losses else None,
             "precision": resolve_precision(config.precision, device),
             "device": device.type,

@@ -68,6 +68,11 @@ class TrainConfig:
     plain "math" kernel on CPU, whose backward pass is ~5x faster there than the flash kernel's for these
     small heads, and PyTorch's choice on GPU. notes: lines the exported model card repeats under
     "Training" (a run's history that the settings alone do not tell).
+
+    prompts_per_image: 1 (the paper) = each batch entry is one (image, phrase) task and ``batch_size``
+    counts tasks; P > 1 = each batch entry is one image with up to P of its tasks, sharing one image
+    encoding, and ``batch_size`` / ``micro_batch_size`` count images (a step then trains on up to
+    ``batch_size * P`` tasks for little more than the cost of ``batch_size``).
     """
 
     data: DatasetSpec = field(default_factory=lambda: DatasetSpec(name="phrasecut", negative_prob=0.2))
@@ -99,6 +104,7 @@ class TrainConfig:
     attention: str = "auto"
     progress: bool = True
     notes: list[str] = field(default_factory=list)  # free text for the model card (e.g. how the run went)
+    prompts_per_image: int = 1
 
     def __post_init__(self) -> None:
         if self.precision not in ("auto", "fp32", "bf16", "fp16"):
@@ -107,6 +113,8 @@ class TrainConfig:
             raise ValueError(f"attention must be auto, math or default, got {self.attention!r}")
         if self.batch_size < 1 or self.micro_batch_size < 1 or self.max_steps < 1:
             raise ValueError("batch_size, micro_batch_size and max_steps must be >= 1")
+        if self.prompts_per_image < 1:
+            raise ValueError(f"prompts_per_image must be >= 1 (1 = one task per batch entry), got {self.prompts_per_image}")
         self.betas = tuple(float(b) for b in self.betas)  # type: ignore[assignment]
 
     def accumulation(self, world_size: int) -> int:

@@ -102,6 +102,13 @@ def _data_line(spec: DatasetSpec) -> str:
                                    for r in dict.fromkeys(roots)) + " (simulated referring datasets, split by scene)"
 
 
+def _batch_line(config: TrainConfig) -> str:
+    if config.prompts_per_image > 1:
+        return (f"{config.batch_size} images with up to {config.prompts_per_image} phrases each "
+                "(one image encoding shared by its phrases)")
+    return f"{config.batch_size} samples"
+
+
 def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
     """MODEL_CARD.md: what the model is, how and on what it was trained, for how long, its numbers."""
     s = model.parameter_summary()
@@ -136,13 +143,14 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
         "",
         f"- data: {_data_line(config.data)}, split `{config.data.split}`, "
         f"negatives with probability {config.data.negative_prob}",
-        f"- {metrics.get('train_step')} steps of {config.batch_size} samples "
-        f"({metrics.get('train_samples_seen')} samples), AdamW lr {config.lr} with "
+        f"- {metrics.get('train_step')} steps of {_batch_line(config)} "
+        f"({metrics.get('train_samples_seen')} image-phrase samples in all), AdamW lr {config.lr} with "
         f"{config.warmup_steps} warm-up steps and cosine annealing, weight decay {config.weight_decay}, "
         f"{metrics.get('train_precision')} autocast, flips (left/right swapped in phrases) and colour jitter",
         f"- loss: sum over S_fuse and S1..S4 of focal + Dice, weights {list(config.loss.weights)}",
         f"- wall time {minutes:.1f} min on {metrics.get('train_device', 'cpu')} "
-        f"({metrics.get('train_hardware', '')}); mean throughput {_fmt(metrics, 'train_images_per_s', '{:.1f}')} img/s",
+        f"({metrics.get('train_hardware', '')}); mean throughput {_fmt(metrics, 'train_images_per_s', '{:.1f}')} "
+        "samples/s",
         f"- final training loss {_fmt(metrics, 'train_final_loss', '{:.4f}')}",
         *[f"- {note}" for note in config.notes],
         "- reproduce: `langservo datagen` with the settings in the data folder's index.json, then "

@@ -18,30 +18,32 @@ from typing import Any
 
 import torch
 from torch import nn
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, Dataset
 
 from langservo.data.base import ReferringDataset
 from langservo.data.registry import build_dataset
-from langservo.data.transforms import ReferringTransform, TransformConfig, collate
+from langservo.data.transforms import ReferringTransform, TransformConfig, collate, collate_groups
 from langservo.training import checkpoint as ckpt
 from langservo.training.config import TrainConfig
 from langservo.training.distributed import DistContext, all_reduce_mean, barrier, init_distributed, shutdown
 from langservo.training.loss import clipu2net_loss
 from langservo.training.model_factory import build_model
-from langservo.training.stream import SampleStream, TrainingView
+from langservo.training.stream import GroupedTrainingView, SampleStream, TrainingView
 
 
 class ReferringForward(nn.Module):
     """One module whose forward is the whole training computation, so DDP sees every parameter use:
-    (pixel_values (B,3,S,S), input_ids (B,T), attention_mask (B,T)) -> logits (B,5,S,S)."""
+    (pixel_values (B,3,S,S), input_ids (K,T), attention_mask (K,T), image_index (K,) or None)
+    -> logits (K,5,S,S); without image_index K == B (task k on image k)."""
 
     def __init__(self, model: nn.Module) -> None:
         super().__init__()
         self.model = model
 
-    def forward(self, pixel_values: torch.Tensor, input_ids: torch.Tensor, attention_mask: torch.Tensor) -> torch.Tensor:
+    def forward(self, pixel_values: torch.Tensor, input_ids: torch.Tensor, attention_mask: torch.Tensor,
+                image_index: torch.Tensor | None = None) -> torch.Tensor:
         text = self.model.encode_text(input_ids, attention_mask)
-        return self.model(pixel_values, text).logits
+        return self.model(pixel_values, text, image_index).logits
 
 
 def cosine_lambda(max_steps: int, warmup: int, min_ratio: float):
@@ -88,8 +90,9 @@ class TrainResult:
     step: int
     elapsed_s: float
     losses: list[tuple[int, float]] = field(default_factory=list)
-    images_per_s: float = 0.0
+    images_per_s: float = 0.0  # (image, phrase) tasks per second
     checkpoint: str | None = None
+    samples_seen: int = 0  # (image, phrase) tasks trained on, over all ranks and resumed runs
     stopped_early: bool = False
     model: Any = None
 
@@ -142,7 +145,7 @@ def _train(config: TrainConfig, ctx: DistContext, extra_corpus: list[str]) -> Tr
     precision = resolve_precision(config.precision, ctx.device)
     scaler = torch.amp.GradScaler("cuda", enabled=(precision == "fp16" and ctx.device.type == "cuda"))
 
-    step, elapsed_before = 0, 0.0
+    step, elapsed_before, samples_before = 0, 0.0, 0
     resume_from = ckpt.latest_checkpoint(out_dir)
     if resume_from is not None:
         state, opt_state = ckpt.load_checkpoint(resume_from, model, ctx.rank, ctx.device)
@@ -150,7 +153,7 @@ def _train(config: TrainConfig, ctx: DistContext, extra_corpus: list[str]) -> Tr
         scheduler.load_state_dict(opt_state["scheduler"])
         if opt_state.get("scaler"):
             scaler.load_state_dict(opt_state["scaler"])
-        step, elapsed_before = state.step, state.elapsed_s
+        step, elapsed_before, samples_before = state.step, state.elapsed_s, state.samples_seen
         if ctx.is_main:
             print(f"resuming from {resume_from} (step {step})", flush=True)
     if ctx.is_main:
@@ -158,10 +161,17 @@ def _train(config: TrainConfig, ctx: DistContext, extra_corpus: list[str]) -> Tr
 
     accum = config.accumulation(ctx.world_size)
     micro = config.batch_size // ctx.world_size // accum
-    stream = SampleStream(len(dataset), micro, config.seed, start=step * config.batch_size,
+    if config.prompts_per_image > 1:
+        view: Dataset = GroupedTrainingView(dataset, dataset.image_groups(), transform, config.seed,
+                                            config.prompts_per_image)
+        collate_fn = collate_groups
+    else:
+        view, collate_fn = TrainingView(dataset, transform, config.seed), collate
+    # The stream runs over the view's entries (tasks, or images with their tasks); after s steps its
+    # position is s * batch_size either way.
+    stream = SampleStream(len(view), micro, config.seed, start=step * config.batch_size,
                           rank=ctx.rank, world_size=ctx.world_size)
-    view = TrainingView(dataset, transform, config.seed)
-    loader = DataLoader(view, batch_sampler=stream, collate_fn=collate, num_workers=config.num_workers,
+    loader = DataLoader(view, batch_sampler=stream, collate_fn=collate_fn, num_workers=config.num_workers,
                         persistent_workers=config.num_workers > 0)
     batches = iter(loader)
 
@@ -187,31 +197,34 @@ def _train(config: TrainConfig, ctx: DistContext, extra_corpus: list[str]) -> Tr
             opt_state = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
                          "scaler": scaler.state_dict() if scaler.is_enabled() else {}}
             path = str(ckpt.finish_checkpoint(out_dir, ckpt.tmp_folder(out_dir, at_step), model, opt_state,
-                                              ckpt.TrainingState(at_step, at_step * config.batch_size, elapsed,
+                                              ckpt.TrainingState(at_step, result.samples_seen, elapsed,
                                                                  config.to_dict()), config.keep_checkpoints))
         barrier(ctx)
         return path
 
-    result = TrainResult(step=step, elapsed_s=elapsed_before)
+    result = TrainResult(step=step, elapsed_s=elapsed_before, samples_seen=samples_before)
     start = time.time()
     window_t, window_n = time.time(), 0
     last_saved = step if resume_from is not None else -1
     while step < config.max_steps:
         optimizer.zero_grad(set_to_none=True)
-        loss_sum = 0.0
+        loss_sum, tasks = 0.0, 0
         for k in range(accum):
             batch = next(batches)
             tok = model.tokenize(batch["phrase"])
             pixel = batch["pixel_values"].to(ctx.device, non_blocking=True)
             target = batch["mask"].to(ctx.device, non_blocking=True)
+            index = batch.get("image_index")
+            if index is not None:
+                index = index.to(ctx.device, non_blocking=True)
             sync = ctx.enabled and k < accum - 1
             with (forward.no_sync() if sync else contextlib.nullcontext()):
                 with attention_context(config.attention, ctx.device), autocast_context(precision, ctx.device):
-                    logits = forward(pixel, tok["input_ids"], tok["attention_mask"])
+                    logits = forward(pixel, tok["input_ids"], tok["attention_mask"], index)
                 loss = clipu2net_loss(logits, target, config.loss).total / accum
                 scaler.scale(loss).backward()
             loss_sum += float(loss.detach())
-            window_n += pixel.shape[0] * ctx.world_size
+            tasks += target.shape[0]
         if config.grad_clip:
             scaler.unscale_(optimizer)
             torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
@@ -220,6 +233,9 @@ def _train(config: TrainConfig, ctx: DistContext, extra_corpus: list[str]) -> Tr
         scheduler.step()
         step += 1
         loss_mean = all_reduce_mean(loss_sum, ctx)
+        step_tasks = int(round(all_reduce_mean(float(tasks), ctx) * ctx.world_size))  # over all ranks
+        result.samples_seen += step_tasks
+        window_n += step_tasks
         elapsed = elapsed_before + time.time() - start
         if ctx.is_main:
             result.losses.append((step, loss_mean))

@@ -5,6 +5,11 @@ The global stream is the concatenation of per-epoch permutations of the dataset 
 ``batch_size`` samples the position is exactly ``s * batch_size``, so resuming needs only the step count.
 Each sample's augmentation is drawn from a generator seeded by (seed, epoch, index): the same sample gets
 the same augmentation whichever worker loads it, and a resumed run sees the very same data.
+
+With several prompts per image (``GroupedTrainingView``) the stream runs over images instead of tasks:
+each key brings one image with up to P of its tasks, augmented alike, so that the model encodes the image
+once for all of them (CLIPSeg-style batches: most of the compute is per image, and tasks that share an
+image, like "the mug" and "the handle of the mug", are seen side by side).
 """
 
 from __future__ import annotations
@@ -60,3 +65,29 @@ class TrainingView(Dataset):
         epoch, index = key
         rng = np.random.default_rng([self.seed, epoch, index])
         return self.transform(self.dataset.sample(index, rng), rng)
+
+
+class GroupedTrainingView(Dataset):
+    """``view[(epoch, g)]`` -> ``ReferringTransform.group`` output for image ``g`` of ``groups`` (task
+    indices per image): up to ``prompts_per_image`` of its tasks, a random subset drawn from (seed, epoch, g)
+    when it has more, each task sampled (phrasing, negative swap) from the same generator."""
+
+    def __init__(self, dataset: ReferringDataset, groups: list[list[int]], transform: ReferringTransform,
+                 seed: int, prompts_per_image: int) -> None:
+        if prompts_per_image < 1:
+            raise ValueError(f"prompts_per_image must be >= 1, got {prompts_per_image}")
+        if not groups or not all(groups):
+            raise ValueError("every image group needs at least one task")
+        self.dataset, self.groups, self.transform = dataset, groups, transform
+        self.seed, self.prompts_per_image = seed, prompts_per_image
+
+    def __len__(self) -> int:
+        return len(self.groups)
+
+    def __getitem__(self, key: tuple[int, int]) -> dict:
+        epoch, g = key
+        rng = np.random.default_rng([self.seed, epoch, g])
+        tasks = self.groups[g]
+        if len(tasks) > self.prompts_per_image:
+            tasks = [tasks[int(i)] for i in rng.choice(len(tasks), self.prompts_per_image, replace=False)]
+        return self.transform.group([self.dataset.sample(i, rng) for i in tasks], rng)
