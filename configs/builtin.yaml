@@ -1,17 +1,21 @@
 # The built-in model: a compact CLIPU2Net trained from scratch on the simulated referring dataset.
 # 1) langservo datagen --out runs/sim-builtin --n 4000 --seed 0 --image-size 160 --shard-size 100
 #    langservo datagen --out runs/sim-held --n 600 --seed 1 --image-size 160 --shard-size 50 --held-fraction 1.0
+#    langservo datagen --out runs/sim-extra --n 3000 --seed 2 --image-size 160 --shard-size 100 --fractions 0.9,0.05,0.05
 # 2) langservo train --config configs/builtin.yaml      (re-run the same command to resume)
 # The end of the run evaluates on the held-out test splits and writes langservo/segmentation/builtin/
 # (headline numbers: runs/sim-builtin's test split; runs/sim-held's are reported beside them).
 # runs/sim-held holds place-stage views (the carried object in the hand over its container), listed
-# three times so that they make about a quarter of the samples.
+# three times so that they make about a fifth of the images. runs/sim-extra is more scenes like
+# runs/sim-builtin's (other seed). Each batch entry is one image with up to 4 of its phrases
+# (prompts_per_image): the image is encoded once for all of them.
 data:
   name: mix
   split: train
   negative_prob: 0.15
   parts:
     - {name: sim, root: runs/sim-builtin}
+    - {name: sim, root: runs/sim-extra}
     - {name: sim, root: runs/sim-held}
     - {name: sim, root: runs/sim-held}
     - {name: sim, root: runs/sim-held}
@@ -32,16 +36,17 @@ evaluation:
 out_dir: runs/builtin
 export_dir: langservo/segmentation/builtin
 export_on_stop: true
-max_steps: 2300
+max_steps: 2800
 max_minutes: 178
-batch_size: 32
-micro_batch_size: 16
+batch_size: 16
+micro_batch_size: 8
+prompts_per_image: 4
 lr: 0.0005
 warmup_steps: 60
 min_lr_ratio: 0.02
 weight_decay: 0.01
 precision: bf16
-torch_threads: 1
+torch_threads: 2
 num_workers: 0
 flip_prob: 0.5
 jitter: 0.15
@@ -52,3 +57,4 @@ seed: 0
 progress: false
 notes:
   - "how this model was actually trained: steps 1-900 with max_steps 900 on runs/sim-builtin alone (cosine down to 1e-5); steps 901-1050 resumed with max_steps 2200 (lr back up to 3.3e-4), still on runs/sim-builtin alone; steps 1051-2300 resumed with this file (max_steps 2300, lr 3.0e-4 at step 1050) on the mix with runs/sim-held (place-stage views), which the earlier steps had not seen"
+  - "steps 2301-2800 resumed with this file as it is now (batch 32 samples -> 16 images with up to 4 phrases each, 2 threads, lr 4.8e-5 at step 2300 annealed to 1e-5), adding runs/sim-extra; a fresh run of this file would train all 2800 steps this way"
