@@ -202,6 +202,45 @@ def test_lost_target_is_recorded_not_raised():
     assert result.stages[0].primitive is None  # no primitive after a failed servo
 
 
+class NearBlindPerception(MaskPerception):
+    """Drops the target once its centre comes within `radius` px of the gripper point, as a segmenter
+    may for an object seen close up under the fingers."""
+
+    def __init__(self, env: PlanarEnv, radius: float) -> None:
+        super().__init__(env)
+        self.radius = radius
+
+    def saliency(self, image, prompts):
+        maps = super().saliency(image, prompts)
+        for k, m in enumerate(maps):
+            vv, uu = np.nonzero(m)
+            if len(uu) and np.hypot(uu.mean() - SIZE / 2, vv.mean() - 0.8 * SIZE) <= self.radius:
+                maps[k] = 0.0
+        return maps
+
+
+def test_a_target_lost_near_its_goal_is_followed_on_the_prediction():
+    env = PlanarEnv()
+    result = run_task("grasp the lemon", env, NearBlindPerception(env, radius=8.0), config=FAST)
+    assert result.success, result.reason
+    grasp = result.stages[0]
+    assert grasp.servo.predicted_frames > 0 and "hidden for" in grasp.note
+    lemon = np.array(env.objects["the lemon"]) - env.px_per_m * env.robot.q[:2]
+    assert np.linalg.norm(lemon - np.array([SIZE / 2, 0.8 * SIZE])) < 2.0  # the prediction was right
+    # off: the same view is lost, and holding still never brings it back
+    env2 = PlanarEnv()
+    off = run_task("grasp the lemon", env2, NearBlindPerception(env2, radius=8.0),
+                   config=dataclasses.replace(FAST, lost_near_goal_px=None))
+    assert not off.success and "target_lost" in off.reason
+    # lost far from the goal (radius larger than the near-goal radius): not predicted
+    env3 = PlanarEnv()
+    far = run_task("grasp the lemon", env3, NearBlindPerception(env3, radius=30.0),
+                   config=dataclasses.replace(FAST, lost_near_goal_px=10.0))
+    assert not far.success and "target_lost" in far.reason
+    with pytest.raises(ValueError, match="lost_near_goal_px"):
+        TaskRunConfig(lost_near_goal_px=0.0)
+
+
 def test_grasp_slip_is_a_failure():
     env = PlanarEnv(holds_after_grasp=False)
     result = run_task("put the lemon in the bowl", env, MaskPerception(env), config=FAST)

@@ -108,6 +108,12 @@ class TaskRunConfig:
     # Place stage: when the target vanishes behind the carried object (last seen touching it, less
     # than the carried object's radius away), the two are aligned along the camera ray.
     hidden_counts_as_aligned: bool = True
+    # A target lost while every pixel error was within this many px (at `reference_width`) of its goal
+    # is taken as hidden too: the camera is then right over it, where the fingers cover it and a
+    # segmenter, seeing it close up and cut by the image border, may drop it for a few frames. The
+    # servo goes on on the Jacobian's prediction (up to `servo.max_predicted_frames`), which near the
+    # goal is accurate. None: only a target last seen touching the arm or carried object counts as hidden.
+    lost_near_goal_px: float | None = 20.0
 
     def __post_init__(self) -> None:
         for name in ("tolerance_px", "tolerance_sine", "explore_linear", "explore_angular", "max_step_linear",
@@ -116,9 +122,17 @@ class TaskRunConfig:
                 raise ValueError(f"TaskRunConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.reference_width < 1:
             raise ValueError("reference_width must be >= 1")
+        if self.lost_near_goal_px is not None and not self.lost_near_goal_px > 0:
+            raise ValueError(f"TaskRunConfig.lost_near_goal_px must be > 0 or None, got {self.lost_near_goal_px}")
 
     def pixel_tolerance(self, width: int) -> float:
         return max(1.0, self.tolerance_px * width / self.reference_width)
+
+    def near_goal_radius(self, width: int) -> float | None:
+        """`lost_near_goal_px` at an image `width` px wide (None when off)."""
+        if self.lost_near_goal_px is None:
+            return None
+        return self.lost_near_goal_px * width / self.reference_width
 
     def servo_for(self, axes: Sequence[str], control_space: str) -> UIBVSConfig:
         """The UIBVS settings for one stage's axes (per-axis exploration and step sizes)."""
@@ -294,6 +308,8 @@ class _Stage:
         self.last_image: np.ndarray | None = None
         self.last_maps: dict[str, np.ndarray] = {}
         self.last_error: StackedError | None = None
+        self._last_measured: StackedError | None = None  # the latest error measured (kept over lost frames)
+        self.near_goal_px: float | None = None  # see TaskRunConfig.lost_near_goal_px (at this camera's width)
         self._last_target_mask: np.ndarray | None = None
         self.par_as_angle = False
         self._par_prev: dict[int, float] = {}
@@ -344,11 +360,21 @@ class _Stage:
         return bool(p2p) and float(np.linalg.norm(p2p[0])) <= radius
 
     def target_occluded(self) -> bool:
-        """Was the target last seen touching what stands in front of it (the arm, the carried object)?
-        Then a lost frame means "hidden", and the servo may go on on the predicted error."""
+        """Was the target last seen touching what stands in front of it (the arm, the carried object),
+        or within ``near_goal_px`` of its goal? Then a lost frame means "hidden", and the servo may go
+        on on the predicted error."""
         last = self._gated if self._gated is not None else self._last_target_mask
         occluders = [m for m in (self.self_mask, self.carried_mask) if m is not None]
-        return last is not None and _touching(last, occluders, 3)
+        if last is not None and _touching(last, occluders, 3):
+            return True
+        return self._lost_near_goal()
+
+    def _lost_near_goal(self) -> bool:
+        err = self._last_measured
+        if self.near_goal_px is None or err is None:
+            return False
+        px = np.array([u == "px" for u in err.units])
+        return bool(px.any()) and float(np.max(np.abs(err.vector[px]))) <= self.near_goal_px
 
     def _gate_target(self) -> None:
         """Clear the target map outside its gated region. What lies in front of the target (the arm,
@@ -403,7 +429,7 @@ class _Stage:
                 err = self._par_angles(err)
             self._last_target_mask = self.last_maps["target"] >= self.threshold
             self.hidden_frames = 0
-            self.last_error = err
+            self.last_error = self._last_measured = err
             return err.vector
         if isinstance(inter, ObjectObjectInteraction) and self._hidden_behind_carried():
             # Aligned along the camera ray: report zero error (the stage converges, the primitive
@@ -576,6 +602,8 @@ def _run_stage(stage: StageResult, env: TaskEnvironment, perception: Perception,
     runner.par_as_angle = config.par_as_angle
     runner.hidden_counts_as_aligned = config.hidden_counts_as_aligned
     runner.carried_fallback = config.carried_fallback
+    if inter.image_size is not None:
+        runner.near_goal_px = config.near_goal_radius(inter.image_size[0])
     try:
         stage.servo = _servo(runner, env.robot, stage.axes, config, stage.tolerance)
         notes = []
