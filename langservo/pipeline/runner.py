@@ -43,6 +43,7 @@ from langservo.geometry import (
     project_onto_line,
     tolerances_for,
 )
+from langservo.geometry.amodal import AmodalConfig, amodal_ellipse
 from langservo.geometry.gating import GateConfig, gate_region
 from langservo.geometry.spec import ConstraintSpec
 from langservo.perception import Perception
@@ -114,6 +115,9 @@ class TaskRunConfig:
     # servo goes on on the Jacobian's prediction (up to `servo.max_predicted_frames`), which near the
     # goal is accurate. None: only a target last seen touching the arm or carried object counts as hidden.
     lost_near_goal_px: float | None = 20.0
+    # With `fill_occlusion`: also fill the hidden part of an ellipse fitted to the target's visible
+    # outline (a container's rim, see `geometry.amodal`); None: the convex hull only.
+    amodal: AmodalConfig | None = AmodalConfig()
 
     def __post_init__(self) -> None:
         for name in ("tolerance_px", "tolerance_sine", "explore_linear", "explore_angular", "max_step_linear",
@@ -310,6 +314,7 @@ class _Stage:
         self.last_error: StackedError | None = None
         self._last_measured: StackedError | None = None  # the latest error measured (kept over lost frames)
         self.near_goal_px: float | None = None  # see TaskRunConfig.lost_near_goal_px (at this camera's width)
+        self.amodal: AmodalConfig | None = None  # see TaskRunConfig.amodal
         self._last_target_mask: np.ndarray | None = None
         self.par_as_angle = False
         self._par_prev: dict[int, float] = {}
@@ -418,7 +423,8 @@ class _Stage:
             if self.carried_mask is not None:
                 occluder = self.carried_mask if occluder is None else (occluder | self.carried_mask)
             if occluder is not None:
-                self.last_maps["target"] = fill_occluded(self.last_maps["target"], occluder, self.threshold)
+                self.last_maps["target"] = fill_occluded(self.last_maps["target"], occluder, self.threshold,
+                                                         self.amodal)
         if isinstance(inter, ObjectObjectInteraction):
             err = inter.errors(self.last_maps["target"], self.last_maps.get("carried"))
         else:
@@ -458,14 +464,17 @@ def _touching(region: np.ndarray, occluders: Sequence[np.ndarray], gap_px: int) 
     return bool(((cv2.dilate(front, np.ones((k, k), np.uint8)) > 0) & region).any())
 
 
-def fill_occluded(target: np.ndarray, occluder: np.ndarray, threshold: float = 0.5) -> np.ndarray:
-    """The target's saliency with the occluder's pixels inside the target's convex hull set to 1.
+def fill_occluded(target: np.ndarray, occluder: np.ndarray, threshold: float = 0.5,
+                  amodal: AmodalConfig | None = None) -> np.ndarray:
+    """The target's saliency with the occluder's pixels inside the target's convex hull set to 1, and,
+    with `amodal`, inside the ellipse through the target's visible outline (`geometry.amodal`).
 
     In the place stage the carried object sits in front of the target and, once they are aligned,
     hides the target's middle: the visible rest is a ring or a few slivers whose centroid jumps from
     frame to frame. Counting the hidden part inside the target's outline as target gives the
-    centroid of the whole outline instead (amodal completion by the convex hull). `target`: (H, W)
-    float in [0, 1]; `occluder`: (H, W) bool. Returns a new float32 map.
+    centroid of the whole outline instead (amodal completion by the convex hull). When only the far
+    rim shows, the hull is the rim itself; the ellipse through it restores the hidden near half.
+    `target`: (H, W) float in [0, 1]; `occluder`: (H, W) bool. Returns a new float32 map.
     """
     import cv2
 
@@ -478,6 +487,10 @@ def fill_occluded(target: np.ndarray, occluder: np.ndarray, threshold: float = 0
     cv2.fillConvexPoly(inside, hull, 1)
     out = np.array(target, dtype=np.float32, copy=True)
     out[(inside > 0) & occluder] = 1.0
+    if amodal is not None:
+        ellipse = amodal_ellipse(visible, occluder, amodal)
+        if ellipse is not None:
+            out[ellipse & occluder] = 1.0
     return out
 
 
@@ -604,6 +617,7 @@ def _run_stage(stage: StageResult, env: TaskEnvironment, perception: Perception,
     runner.carried_fallback = config.carried_fallback
     if inter.image_size is not None:
         runner.near_goal_px = config.near_goal_radius(inter.image_size[0])
+    runner.amodal = config.amodal
     try:
         stage.servo = _servo(runner, env.robot, stage.axes, config, stage.tolerance)
         notes = []
