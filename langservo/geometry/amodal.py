@@ -7,8 +7,9 @@ bucket images as an ellipse: fitted to the outline points that are true object b
 of the occluder, not the image border), it gives the container's whole extent, and its centre.
 
 The fit is kept only when it is consistent with the image: the ellipse may extend beyond the visible
-region only where something hides it, and it must hold the visible region. A square basket or a sliver
-too short to fix an ellipse fails these checks and gets no completion.
+region only where something hides it, and it must hold the visible region. A triangle, an L-shaped
+region or a sliver too short to fix an ellipse fails these checks and gets no completion; a rectangle
+passes (see ``AmodalConfig``).
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ def amodal_ellipse(visible: np.ndarray, occluder: np.ndarray, config: AmodalConf
     ellipse fits."""
     if visible.shape != occluder.shape or visible.ndim != 2:
         raise ValueError(f"visible and occluder must be (H, W) of one shape, got {visible.shape}, {occluder.shape}")
+    visible, occluder = visible.astype(bool, copy=False), occluder.astype(bool, copy=False)
     h, w = visible.shape
     n_visible = int(visible.sum())
     if n_visible == 0 or not occluder.any():
