@@ -46,8 +46,14 @@ def test_datagen_resumes_and_reads_back(tmp_path, capsys):
     assert s.image.shape == (48, 48, 3) and s.mask.any() and s.phrase.startswith("the ")
     rec = ds.record(0)
     assert all(n not in rec["scene_phrases"] for n in rec["negatives"])
+    # the fingerprint follows the content, not the time of writing (the re-rendered shard above)
+    fp = ds.fingerprint()
+    assert len(fp) == 64 and fp == SimulatedReferringDataset(out, "train", include_negatives=True).fingerprint()
+    assert fp != SimulatedReferringDataset(out, "test").fingerprint()
     test_scenes = {SimulatedReferringDataset(out, "test")[0].meta["scene"]}
     assert test_scenes.isdisjoint({ds[i].meta["scene"] for i in range(len(ds))})
+    main(["datagen", "--out", str(tmp_path / "again"), *args[3:]])  # the same data written again, later
+    assert SimulatedReferringDataset(tmp_path / "again", "train").fingerprint() == fp
     with pytest.raises(ValueError, match="other settings"):
         generate(out, DatagenConfig(n=5, image_size=64, shard_size=2, fractions=(0.6, 0.2, 0.2)), progress=False)
 

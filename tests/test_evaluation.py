@@ -107,6 +107,8 @@ def test_eval_cli_json_on_fixtures(dataset, builder, keys, model_dir, tmp_path, 
     printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert keys <= set(printed["metrics"]) and printed["dataset"] == dataset and printed["split"] == "test"
     assert json.loads(out.read_text()) == printed
+    # only the simulated data is hashed (the others would mean hashing an image collection)
+    assert ("data_sha256" in printed) == (dataset == "sim")
 
 
 def test_eval_cli_table_and_errors(model_dir, tmp_path, capsys):
@@ -115,6 +117,8 @@ def test_eval_cli_table_and_errors(model_dir, tmp_path, capsys):
                  "--out", str(tmp_path / "x.json")]) == 0
     text = capsys.readouterr().out
     assert "| Model | mIoU | cIoU | mIoU obj | mIoU part |" in text
+    fp = SimulatedReferringDataset(root, "test").fingerprint()
+    assert f"data fingerprint (sha256 of the split's files): {fp}" in text
     assert main(["eval", "--model", str(model_dir), "--dataset", "sim", "--root", str(tmp_path / "nope")]) == 2
     assert main(["eval", "--model", str(tmp_path / "nomodel"), "--dataset", "sim", "--root", str(root)]) == 2
     assert "cannot load the model" in capsys.readouterr().err

@@ -12,6 +12,7 @@ from fixtures.builders import TINY_COMPACT, make_sim
 
 from langservo.cli import main
 from langservo.data.registry import DatasetSpec
+from langservo.data.simulated import SimulatedReferringDataset
 from langservo.training.config import ModelSpec, TrainConfig, load_train_config
 from langservo.training.loop import cosine_lambda, train
 from langservo.training.loss import LossConfig, clipu2net_loss, dice_loss, focal_loss
@@ -221,5 +222,9 @@ def test_export_of_a_mix_evaluates_each_part_and_repeats_notes(sim_root, tmp_pat
     res = train(cfg)
     metrics = export_model(res.model, cfg, tmp_path / "export", {"step": res.step})
     assert {"test_miou", "test_held_miou", "val_miou", "val_held_miou"} <= set(metrics)
+    held_fp = SimulatedReferringDataset(other, "test").fingerprint()
+    assert metrics["test_held_data_sha256"] == held_fp
+    assert metrics["test_data_sha256"] == SimulatedReferringDataset(sim_root, "test").fingerprint()
     card = (tmp_path / "export" / "MODEL_CARD.md").read_text()
+    assert f"- `{other}`: `{held_fp}`" in card
     assert f"`{other}` (x2)" in card and "resumed once with a longer schedule" in card

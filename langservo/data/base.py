@@ -43,6 +43,12 @@ class ReferringDataset(Dataset, abc.ABC):
     def __getitem__(self, index: int) -> ReferringSample:
         return self.sample(index, None)
 
+    def fingerprint(self) -> str | None:
+        """SHA-256 (hex) of the files this dataset's tasks are read from, or None where that would mean
+        hashing a whole image collection. Reported beside evaluation numbers, so that numbers computed on
+        regenerated data (another generator version) are not taken for comparable ones."""
+        return None
+
     def image_groups(self) -> list[list[int]]:
         """Task indices grouped by image, in first-seen order (evaluation encodes each image once)."""
         groups: dict[str, list[int]] = defaultdict(list)
@@ -86,6 +92,9 @@ class WithNegatives(ReferringDataset):
 
     def vocabulary(self) -> Sequence[str]:
         return self._vocab
+
+    def fingerprint(self) -> str | None:
+        return self.base.fingerprint()
 
     def sample(self, index: int, rng: np.random.Generator | None = None) -> ReferringSample:
         s = self.base.sample(index, rng)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import bisect
+import hashlib
 from collections.abc import Sequence
 
 import numpy as np
@@ -42,6 +43,13 @@ class MixDataset(ReferringDataset):
 
     def vocabulary(self) -> Sequence[str]:
         return self._vocab
+
+    def fingerprint(self) -> str | None:
+        """SHA-256 of the parts' fingerprints in order; None if any part has none."""
+        prints = [p.fingerprint() for p in self.parts]
+        if any(fp is None for fp in prints):
+            return None
+        return hashlib.sha256("\n".join(prints).encode()).hexdigest()
 
     def sample(self, index: int, rng: np.random.Generator | None = None) -> ReferringSample:
         k, i = self._locate(index)

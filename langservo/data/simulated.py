@@ -20,6 +20,7 @@ how many worker processes rendered it.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections.abc import Iterable, Sequence
@@ -352,6 +353,19 @@ class SimulatedReferringDataset(ReferringDataset):
 
     def __len__(self) -> int:
         return len(self.tasks)
+
+    def fingerprint(self) -> str:
+        """SHA-256 over this split's shards: each .json's bytes, then the arrays of its .npz (shape, dtype,
+        data; not the .npz's bytes, whose zip headers carry the time of writing). A few MB per split."""
+        digest = hashlib.sha256()
+        for name in self.shard_names:
+            digest.update((self.root / f"{name}.json").read_bytes())
+            with np.load(self.root / f"{name}.npz") as z:
+                for key in sorted(z.files):
+                    arr = np.ascontiguousarray(z[key])
+                    digest.update(f"{key}:{arr.dtype.str}:{arr.shape}".encode())
+                    digest.update(arr.data)
+        return digest.hexdigest()
 
     def record(self, index: int) -> dict[str, Any]:
         t = self.tasks[index]

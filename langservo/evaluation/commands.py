@@ -67,4 +67,6 @@ def _eval(args: argparse.Namespace) -> int:
     else:
         print(format_table(args.dataset, report.metrics, model=f"CLIPU2Net ({name})"))
         print(f"{report.metrics.get('tasks', report.metrics.get('count'))} tasks; metrics written to {out}")
+        if "data_sha256" in report.extra:  # compare with a model's metrics.json before comparing numbers
+            print(f"data fingerprint (sha256 of the split's files): {report.extra['data_sha256']}")
     return 0

@@ -102,4 +102,6 @@ def evaluate_dataset(predict: PredictFn, dataset_name: str, dataset: ReferringDa
         metrics = evaluate_iou(predict, dataset, threshold, limit, progress)
     else:
         metrics = evaluate_saliency(predict, dataset, hce=dataset_name == "dis5k", limit=limit, progress=progress)
-    return EvalReport(dataset=dataset_name, split=split, metrics=metrics, model=model_name)
+    fingerprint = dataset.fingerprint()
+    extra = {"data_sha256": fingerprint} if fingerprint is not None else {}
+    return EvalReport(dataset=dataset_name, split=split, metrics=metrics, model=model_name, extra=extra)

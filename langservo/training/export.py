@@ -20,7 +20,8 @@ MAX_MB = 50.0
 
 def evaluate_split(model: Any, spec: DatasetSpec, split: str, threshold: float = 0.5, limit: int | None = None,
                    progress: bool = False) -> dict[str, Any]:
-    """Metrics of ``model`` on ``split`` of the dataset ``spec`` (IoU protocol; sim: with negatives)."""
+    """Metrics of ``model`` on ``split`` of the dataset ``spec`` (IoU protocol; sim: with negatives), with
+    ``data_sha256`` (the split's fingerprint) where the dataset has one."""
     from langservo.evaluation.runner import DATASET_PROTOCOL, evaluate_dataset, predictor_fn
 
     options = dict(spec.options)
@@ -38,7 +39,7 @@ def evaluate_split(model: Any, spec: DatasetSpec, split: str, threshold: float =
                                   threshold=threshold, limit=limit, progress=progress)
     finally:
         model.train(was_training)
-    return report.metrics
+    return {**report.metrics, **report.extra}
 
 
 def evaluation_sets(spec: DatasetSpec) -> list[tuple[str, DatasetSpec]]:
@@ -177,4 +178,11 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
         "the object; negative FP: share of the image marked for phrases naming nothing in the scene.",
         "",
     ]
+    prints = [(spec.root, metrics[f"test_{prefix}data_sha256"]) for prefix, spec in evaluation_sets(config.data)
+              if f"test_{prefix}data_sha256" in metrics]
+    if prints:
+        lines += ["Test data fingerprints (SHA-256 of the split's files; `langservo eval` prints the same for the data "
+                  "it reads: numbers are comparable only where these match, since another simulator version renders "
+                  "other scenes from the same seed):", "",
+                  *[f"- `{root}`: `{fp}`" for root, fp in prints], ""]
     return "\n".join(lines)
