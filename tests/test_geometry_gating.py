@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from langservo.geometry.gating import GateConfig, gate_region
+from langservo.geometry.gating import GateConfig, gate_region, pixels_near
 
 
 def disc(shape, centre, r, value=1.0):
@@ -42,3 +42,12 @@ def test_gate_scales_with_width_and_rejects_bad_input():
         gate_region(np.zeros((4, 4)), 0.5, np.zeros((3, 3), bool))
     gated, region = gate_region(np.zeros((4, 4)), 0.5, None)
     assert not region.any()
+
+
+def test_pixels_near_is_a_disc_of_the_radius():
+    mask = np.zeros((9, 9), np.uint8)
+    mask[4, 4] = 7  # any nonzero value counts
+    near = pixels_near(mask, 2)
+    assert near.dtype == bool and near[4, 4] and near[4, 6] and near[2, 4]
+    assert not near[2, 2] and not near[6, 6]  # the square's corners are 2.8 px away: outside
+    assert not pixels_near(np.zeros((5, 5), bool), 3).any()

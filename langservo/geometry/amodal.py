@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from langservo.geometry.gating import pixels_near
+
 
 @dataclass(frozen=True)
 class AmodalConfig:
@@ -56,8 +58,7 @@ def amodal_ellipse(visible: np.ndarray, occluder: np.ndarray, config: AmodalConf
     n_visible = int(visible.sum())
     if n_visible == 0 or not occluder.any():
         return None
-    k = 2 * config.edge_px + 1
-    near_occluder = cv2.dilate(occluder.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    near_occluder = pixels_near(occluder, config.edge_px)
     contours, _ = cv2.findContours(visible.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return None

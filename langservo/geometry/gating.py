@@ -35,8 +35,11 @@ class GateConfig:
         return max(1, int(round(self.gate_px * width / self.reference_width)))
 
 
-def _near(mask: np.ndarray, radius: int) -> np.ndarray:
-    """Pixels within `radius` px of `mask` (bool (H, W))."""
+def pixels_near(mask: np.ndarray, radius: int) -> np.ndarray:
+    """(H, W) bool: the pixels within `radius` px of `mask` (any dtype, nonzero = in), the mask included.
+
+    A disc, not a square: "within r px" then means the same in every direction, wherever it is asked
+    (gating, occluder contact, occluder edges)."""
     k = 2 * radius + 1
     return cv2.dilate(mask.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
 
@@ -73,7 +76,7 @@ def gate_region(S: np.ndarray, threshold: float, previous: np.ndarray | None,
         mass = np.bincount(labels.ravel(), weights=np.where(above, arr, 0.0).ravel(), minlength=count)
         mass[0] = 0.0
         seed = labels == int(np.argmax(mass))
-    near = _near(seed, radius)
+    near = pixels_near(seed, radius)
     keep = np.unique(labels[near & above])
     keep = keep[keep > 0]
     if keep.size == 0:

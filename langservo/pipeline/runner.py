@@ -44,7 +44,7 @@ from langservo.geometry import (
     tolerances_for,
 )
 from langservo.geometry.amodal import AmodalConfig, amodal_ellipse
-from langservo.geometry.gating import GateConfig, gate_region
+from langservo.geometry.gating import GateConfig, gate_region, pixels_near
 from langservo.geometry.spec import ConstraintSpec
 from langservo.perception import Perception
 from langservo.pipeline.axes import POINT_AXES, ROTATION_AXIS, AxisSubsetRobot, stage_axes
@@ -457,11 +457,8 @@ def _touching(region: np.ndarray, occluders: Sequence[np.ndarray], gap_px: int) 
     """Does the (H, W) bool `region` come within `gap_px` px of any of the (H, W) bool `occluders`?"""
     if not occluders:
         return False
-    import cv2
-
-    front = np.logical_or.reduce(list(occluders)).astype(np.uint8)
-    k = 2 * gap_px + 1
-    return bool(((cv2.dilate(front, np.ones((k, k), np.uint8)) > 0) & region).any())
+    front = np.logical_or.reduce(list(occluders))
+    return bool((pixels_near(front, gap_px) & region).any())
 
 
 def fill_occluded(target: np.ndarray, occluder: np.ndarray, threshold: float = 0.5,
