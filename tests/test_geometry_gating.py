@@ -45,8 +45,8 @@ def test_gate_scales_with_width_and_rejects_bad_input():
 
 
 def test_pixels_near_is_a_disc_of_the_radius():
-    mask = np.zeros((9, 9), np.uint8)
-    mask[4, 4] = 7  # any nonzero value counts
+    mask = np.zeros((9, 9), np.int32)
+    mask[4, 4] = 256  # any nonzero value counts (256 is 0 as uint8)
     near = pixels_near(mask, 2)
     assert near.dtype == bool and near[4, 4] and near[4, 6] and near[2, 4]
     assert not near[2, 2] and not near[6, 6]  # the square's corners are 2.8 px away: outside

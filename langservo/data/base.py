@@ -44,7 +44,7 @@ class ReferringDataset(Dataset, abc.ABC):
         return self.sample(index, None)
 
     def fingerprint(self) -> str | None:
-        """SHA-256 (hex) of the files this dataset's tasks are read from, or None where that would mean
+        """SHA-256 (hex) of the content this dataset's tasks are read from, or None where that would mean
         hashing a whole image collection. Reported beside evaluation numbers, so that numbers computed on
         regenerated data (another generator version) are not taken for comparable ones."""
         return None

@@ -41,7 +41,7 @@ def pixels_near(mask: np.ndarray, radius: int) -> np.ndarray:
     A disc, not a square: "within r px" then means the same in every direction, wherever it is asked
     (gating, occluder contact, occluder edges)."""
     k = 2 * radius + 1
-    return cv2.dilate(mask.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
+    return cv2.dilate((mask != 0).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
 
 
 def gate_region(S: np.ndarray, threshold: float, previous: np.ndarray | None,
