@@ -36,7 +36,7 @@ evaluation:
 out_dir: runs/builtin
 export_dir: langservo/segmentation/builtin
 export_on_stop: true
-max_steps: 2800
+max_steps: 4400
 max_minutes: 178
 batch_size: 16
 micro_batch_size: 8
@@ -56,5 +56,4 @@ log_every: 5
 seed: 0
 progress: false
 notes:
-  - "how this model was actually trained: steps 1-900 with max_steps 900 on runs/sim-builtin alone (cosine down to 1e-5); steps 901-1050 resumed with max_steps 2200 (lr back up to 3.3e-4), still on runs/sim-builtin alone; steps 1051-2300 resumed with this file (max_steps 2300, lr 3.0e-4 at step 1050) on the mix with runs/sim-held (place-stage views), which the earlier steps had not seen"
-  - "steps 2301-2800 resumed with this file as it is now (batch 32 samples -> 16 images with up to 4 phrases each, 2 threads, lr 4.8e-5 at step 2300 annealed to 1e-5), adding runs/sim-extra; a fresh run of this file would train all 2800 steps this way"
+  - "one fresh run of this file (4400 steps of 16 images with up to 4 phrases each, 2 threads, lr 5e-4 with 60 warm-up steps and cosine annealing to 1e-5); it was started with max_steps 4800, stopped at step 210 and resumed from step 200 with 4400 (the cosine lr of those first 200 steps differs from this schedule by under 0.1%)"

@@ -32,6 +32,8 @@ def test_builtin_folder_is_complete_and_small():
     metrics = json.loads((BUILTIN / "metrics.json").read_text())
     assert 0.0 <= metrics["test_miou"] <= 1.0 and 0.0 <= metrics["test_ciou"] <= 1.0
     assert {"test_miou_object", "test_miou_part", "train_step", "train_elapsed_s"} <= set(metrics)
+    assert len(metrics["test_data_sha256"]) == 64  # which test split the numbers are of
+    assert metrics["train_elapsed_s"] <= 3 * 3600  # the training budget
     size = sum(f.stat().st_size for f in BUILTIN.iterdir() if f.is_file())
     assert size <= 50e6
     card = (BUILTIN / "MODEL_CARD.md").read_text()
