@@ -138,6 +138,36 @@ def test_zero_command_while_lost_and_recovery():
         assert np.all(velocity == 0.0)
 
 
+def test_coasting_keeps_moving_while_lost_and_never_converges_on_it():
+    # coast_lost: lost frames step on the predicted error instead of holding still; the target found
+    # again, the servo converges on measurements.
+    plant = _linear(seed=8)
+    calls = {"n": 0}
+    lost_frames = set(range(40, 46))
+
+    def measure():
+        calls["n"] += 1
+        return None if calls["n"] in lost_frames else plant.measure()
+
+    result = UIBVS(UIBVSConfig(gain=0.5, coast_lost=True)).run(plant, measure, np.full(3, 0.5))
+    assert result.converged, result.reason
+    lost = [r for r in result.history if r.lost]
+    assert len(lost) == len(lost_frames) and all(np.any(r.command != 0.0) for r in lost)
+    assert not result.history[-1].lost  # converged on a measured frame
+    # Lost for good: coasting ends as target_lost after max_lost_frames, even where the prediction
+    # reaches the goal meanwhile.
+    plant = _linear(seed=9)
+    calls["n"] = 0
+
+    def measure_then_gone():
+        calls["n"] += 1
+        return plant.measure() if calls["n"] <= 30 else None
+
+    cfg = UIBVSConfig(gain=1.0, max_lost_frames=40, coast_lost=True)
+    result = UIBVS(cfg).run(plant, measure_then_gone, np.full(3, 0.5))
+    assert result.reason == ServoStatus.TARGET_LOST and sum(r.lost for r in result.history) == 41
+
+
 def test_failure_target_lost():
     plant = _linear(seed=9)
     calls = {"n": 0}

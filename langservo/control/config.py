@@ -94,6 +94,11 @@ class UIBVSConfig:
     # predicted from the last measurement and the Jacobian, e = e_k + J (q - q_k), for at most this
     # many frames (0: hold still as for any lost frame). No Broyden update uses predicted errors.
     max_predicted_frames: int = 0
+    # Any other lost frame: True keeps moving on the predicted error (as above) instead of holding
+    # still, for the same `max_lost_frames`; such frames never count towards convergence. A segmenter
+    # that drops the target in one view finds it again only in another, and a still camera shows the
+    # same view (in simulation, the same image). False: hold still, as a plain servo loop does.
+    coast_lost: bool = False
 
     def __post_init__(self) -> None:
         if self.dt <= 0:

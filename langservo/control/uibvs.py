@@ -92,10 +92,15 @@ class UIBVS:
                 run.record(e, q, dq, self._step(robot, run, e), predicted=True)
                 continue
             if raw is None:
-                run.record(None, q, np.zeros(robot.dof), hold_still(robot, cfg.dt))
                 status = run.monitor.on_lost()
                 if status is not None:
+                    run.record(None, q, np.zeros(robot.dof), hold_still(robot, cfg.dt))
                     return run.finish(status)
+                if cfg.coast_lost and q_last is not None and e_last is not None:
+                    # Coast: step on e_k + J (q - q_k) without asking the monitor (no convergence on it).
+                    run.record(None, q, np.zeros(robot.dof), self._step(robot, run, e_last + run.jacobian @ (q - q_last)))
+                else:
+                    run.record(None, q, np.zeros(robot.dof), hold_still(robot, cfg.dt))
                 continue
             predicted = 0
             e = check_error(raw, run.tol.size)

@@ -55,7 +55,8 @@ from langservo.planning import Plan
 # (Cartesian camera-frame velocities): a gain of 1.5 /s (15% of the error per 0.1 s step) rising to
 # 3 /s near the goal, exploration moves of 1 cm / 0.06 rad that give well-conditioned Jacobians at
 # 20-35 cm from the table, and a 25 s budget per stage. A target that slips behind the fingers or
-# the carried object is followed on the Jacobian's prediction for up to 3 s.
+# the carried object is followed on the Jacobian's prediction for up to 3 s; a target lost anywhere
+# else is coasted on the prediction (not held still) for up to 8 frames before the stage gives up.
 PANDA_SERVO = UIBVSConfig(
     dt=0.1,
     gain=1.5,
@@ -66,6 +67,7 @@ PANDA_SERVO = UIBVSConfig(
     max_lost_frames=8,
     max_reestimations=2,
     max_predicted_frames=30,
+    coast_lost=True,
 )
 
 
