@@ -14,10 +14,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-# The paper's first pick-and-place row. With the built-in model and the demo's start (seed 0, top
-# view) it succeeds on this machine; "put the lemon in the bowl" (pp02) is among the rows the
-# built-in model fails (docs/results/suite.md).
+# The paper's first pick-and-place row, from a start the built-in model succeeds from on this machine
+# (seed 1, top view). It is a showcase, not a measure: of seeds 0-3 the current model succeeds from 1
+# only (0 and 3 release the strawberry next to the bowl, 2 does not find it), while the suite's random
+# starts give the row's rate (docs/results/suite.md). Choose the start with --seed / --view.
 DEMO_TASK = "put the strawberry in the bowl"
+DEMO_SEED = 1
 DEFAULT_SERVO_OUT = Path("runs") / "servo"
 
 
@@ -229,7 +231,7 @@ def _image_size(text: str) -> int:
     return n
 
 
-def _common(p: argparse.ArgumentParser, default_perception: str | None) -> None:
+def _common(p: argparse.ArgumentParser, default_perception: str | None, default_seed: int = 0) -> None:
     if default_perception is not None:
         p.add_argument("--perception", choices=("model", "oracle", "classical"), default=default_perception,
                        help=f"saliency from CLIPU2Net, ground-truth masks, or KLT tracking (default {default_perception})")
@@ -239,7 +241,7 @@ def _common(p: argparse.ArgumentParser, default_perception: str | None) -> None:
     p.add_argument("--threads", type=int, metavar="N",
                    help="torch CPU threads for the model (default: half the cores; more threads than free "
                         "cores make torch much slower on a shared machine)")
-    p.add_argument("--seed", type=int, default=0, help="scene and start-pose seed (default 0)")
+    p.add_argument("--seed", type=int, default=default_seed, help=f"scene and start-pose seed (default {default_seed})")
     p.add_argument("--image-size", type=_image_size, default=336, metavar="N", help="camera image side in px (default 336)")
 
 
@@ -270,7 +272,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                               description=f"Runs {DEMO_TASK!r} with CLIPU2Net perception and prints the outcome "
                                           "and the paths of the video and plots.")
     d.add_argument("--task", default=None, help=f"task text (default {DEMO_TASK!r})")
-    _common(d, "model")
+    _common(d, "model", default_seed=DEMO_SEED)
     _planner_options(d, ("rules", "llm"))
     d.add_argument("--view", choices=("top", "front"), default="top", help="start view (default top)")
     d.add_argument("--out", metavar="DIR", default=str(Path("runs") / "demo"), help="output folder (default runs/demo)")

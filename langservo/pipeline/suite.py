@@ -275,7 +275,8 @@ def _meta(config: SuiteConfig) -> dict[str, Any]:
         where = Path(__file__).resolve().parent
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                                 timeout=5, cwd=where).stdout.strip() or None
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "langservo"], capture_output=True,
+        # ":/" anchors the pathspec at the repository root (a plain "langservo" is relative to cwd).
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", ":/langservo"], capture_output=True,
                                text=True, timeout=5, cwd=where).stdout.strip()
         if commit and dirty:
             commit += "+uncommitted"
