@@ -98,7 +98,8 @@ class UIBVS:
                     return run.finish(status)
                 if cfg.coast_lost and q_last is not None and e_last is not None:
                     # Coast: step on e_k + J (q - q_k) without asking the monitor (no convergence on it).
-                    run.record(None, q, np.zeros(robot.dof), self._step(robot, run, e_last + run.jacobian @ (q - q_last)))
+                    coasted = e_last + run.jacobian @ (q - q_last)
+                    run.record(None, q, np.zeros(robot.dof), self._step(robot, run, coasted))
                 else:
                     run.record(None, q, np.zeros(robot.dof), hold_still(robot, cfg.dt))
                 continue
