@@ -93,15 +93,14 @@ class UIBVS:
                 continue
             if raw is None:
                 status = run.monitor.on_lost()
-                if status is not None:
-                    run.record(None, q, np.zeros(robot.dof), hold_still(robot, cfg.dt))
-                    return run.finish(status)
-                if cfg.coast_lost and q_last is not None and e_last is not None:
+                if status is None and cfg.coast_lost and q_last is not None and e_last is not None:
                     # Coast: step on e_k + J (q - q_k) without asking the monitor (no convergence on it).
-                    coasted = e_last + run.jacobian @ (q - q_last)
-                    run.record(None, q, np.zeros(robot.dof), self._step(robot, run, coasted))
+                    command = self._step(robot, run, e_last + run.jacobian @ (q - q_last))
                 else:
-                    run.record(None, q, np.zeros(robot.dof), hold_still(robot, cfg.dt))
+                    command = hold_still(robot, cfg.dt)
+                run.record(None, q, np.zeros(robot.dof), command)
+                if status is not None:
+                    return run.finish(status)
                 continue
             predicted = 0
             e = check_error(raw, run.tol.size)
