@@ -355,16 +355,17 @@ class SimulatedReferringDataset(ReferringDataset):
         return len(self.tasks)
 
     def fingerprint(self) -> str:
-        """SHA-256 over this split's shards: each .json's bytes, then the arrays of its .npz (shape, dtype,
-        data; not the .npz's bytes, whose zip headers carry the time of writing). A few MB per split."""
+        """SHA-256 over this split's shards: each .json's bytes, then its arrays in name order (masks, rgb:
+        name, dtype, shape, data; not the .npz's bytes, whose zip headers carry the time of writing). The
+        arrays are the ones tasks read (``_shard``'s cache), so an evaluation loads each shard once."""
         digest = hashlib.sha256()
-        for name in self.shard_names:
+        for s, name in enumerate(self.shard_names):
             digest.update((self.root / f"{name}.json").read_bytes())
-            with np.load(self.root / f"{name}.npz") as z:
-                for key in sorted(z.files):
-                    arr = np.ascontiguousarray(z[key])
-                    digest.update(f"{key}:{arr.dtype.str}:{arr.shape}".encode())
-                    digest.update(arr.data)
+            rgb, masks = self._shard(s)
+            for key, arr in (("masks", masks), ("rgb", rgb)):
+                arr = np.ascontiguousarray(arr)
+                digest.update(f"{key}:{arr.dtype.str}:{arr.shape}".encode())
+                digest.update(arr.data)
         return digest.hexdigest()
 
     def record(self, index: int) -> dict[str, Any]:
