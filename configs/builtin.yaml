@@ -3,7 +3,8 @@
 #    langservo datagen --out runs/sim-held --n 600 --seed 1 --image-size 160 --shard-size 50 --held-fraction 1.0
 #    langservo datagen --out runs/sim-extra --n 3000 --seed 2 --image-size 160 --shard-size 100 --fractions 0.9,0.05,0.05
 # 2) langservo train --config configs/builtin.yaml      (re-run the same command to resume)
-# The end of the run evaluates on the held-out test splits and writes langservo/segmentation/builtin/
+# The end of the run evaluates on the held-out test splits and writes runs/builtin/export/, which
+# configs/builtin-tasks.yaml (stage 2) fine-tunes into langservo/segmentation/builtin/
 # (headline numbers: runs/sim-builtin's test split; runs/sim-held's are reported beside them).
 # runs/sim-held holds place-stage views (the carried object in the hand over its container), listed
 # three times so that they make about a fifth of the images. runs/sim-extra is more scenes like
@@ -34,7 +35,7 @@ model:
 evaluation:
   split: test
 out_dir: runs/builtin
-export_dir: langservo/segmentation/builtin
+export_dir: runs/builtin/export
 export_on_stop: true
 max_steps: 4400
 max_minutes: 178

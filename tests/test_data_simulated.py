@@ -76,6 +76,32 @@ def test_held_scenes_show_the_carried_object_in_the_hand_and_its_container():
         DatagenConfig(held_fraction=1.5)
 
 
+@pytest.mark.e2e
+def test_approach_views_bring_the_grasp_target_to_the_gripper_point():
+    from langservo.data.simulated import catalogue_vocabulary, render_scene
+    from langservo.sim.config import SimConfig
+    from langservo.sim.world import SimWorld
+
+    start_cfg = DatagenConfig(n=4, image_size=64, task_fraction=1.0)
+    near_cfg = dataclasses.replace(start_cfg, approach_fraction=1.0)
+    vocab = catalogue_vocabulary()
+    gripper = np.array([0.5 * 64, 0.8 * 64])  # the camera's gripper pixel (u, v)
+
+    def offset(rec, masks):
+        apple = next(masks[r["mask"]] for r in rec["referents"] if r["name"] == "apple")
+        v, u = np.nonzero(apple)
+        return float(np.hypot(u.mean() - gripper[0], v.mean() - gripper[1]))
+
+    with SimWorld(SimConfig(image_size=64, seed=0)) as world:
+        for scene in range(2):
+            _, m0, r0 = render_scene(world, scene, start_cfg, vocab, ["rg01"])
+            _, m1, r1 = render_scene(world, scene, near_cfg, vocab, ["rg01"])
+            assert "approach" not in r0 and 0.4 <= r1["approach"] <= 1.0
+            assert offset(r1, m1) < offset(r0, m0)  # the same layout, seen nearer the goal
+    with pytest.raises(ValueError, match="approach_fraction"):
+        DatagenConfig(approach_fraction=-0.1)
+
+
 def test_datasets_made_before_held_fraction_still_resume(tmp_path):
     out = tmp_path / "old"
     out.mkdir()

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from langservo.perception import ModelPerception, OraclePerception, TrackingPerception
+from langservo.perception.sides import SideFilterConfig, keep_side, named_side
 
 
 def _textured_scene(shift: tuple[int, int] = (0, 0), size: int = 96) -> tuple[np.ndarray, np.ndarray]:
@@ -82,3 +83,55 @@ def test_model_perception_calls_the_predictor():
     image, _ = _textured_scene()
     maps = ModelPerception(_FakePredictor()).saliency(image, ["a", "b"])
     assert maps.shape == (2, 96, 96) and np.allclose(maps, 0.25)
+
+
+def _two_blobs(size: int = 64) -> np.ndarray:
+    """Two handle-like bars, the left one at u 10-15, the right one at u 40-45."""
+    S = np.zeros((size, size), np.float32)
+    S[20:44, 10:16] = 0.9
+    S[20:44, 40:46] = 0.8
+    S[18:20, 10:16] = 0.3  # a soft edge below threshold
+    return S
+
+
+@pytest.mark.parametrize(("phrase", "side"), [("the left closet handle", "left"),
+                                              ("the handle of the Right closet door", "right"),
+                                              ("the lemon", None), ("the left and the right handle", None),
+                                              ("the leftover cake", None)])
+def test_named_side(phrase, side):
+    assert named_side(phrase) == side
+
+
+def test_keep_side_keeps_the_named_region_and_its_soft_edge():
+    S = _two_blobs()
+    left = keep_side(S, "left")
+    assert left[20:44, 10:16].min() == pytest.approx(0.9) and not left[:, 30:].any()
+    assert left[18:20, 10:16].max() == pytest.approx(0.3)
+    right = keep_side(S, "right")
+    assert right[20:44, 40:46].min() == pytest.approx(0.8) and not right[:, :30].any()
+    with pytest.raises(ValueError, match="side"):
+        keep_side(S, "up")
+
+
+def test_keep_side_leaves_one_region_or_a_speck_alone():
+    S = np.zeros((64, 64), np.float32)
+    S[20:44, 40:46] = 0.9
+    assert keep_side(S, "left") is S  # one handle in view: nothing to choose
+    S[5:7, 2:4] = 0.9  # a 4 px speck left of it is no candidate
+    assert keep_side(S, "left") is S
+    with pytest.raises(ValueError, match="min_share"):
+        SideFilterConfig(min_share=0.0)
+
+
+class _TwoBlobPredictor:
+    def predict(self, image, prompts):
+        return np.stack([_two_blobs() for _ in prompts])
+
+
+def test_model_perception_resolves_the_named_side_unless_switched_off():
+    image = np.zeros((64, 64, 3), np.uint8)
+    maps = ModelPerception(_TwoBlobPredictor()).saliency(image, ["the left closet handle", "the closet"])
+    assert maps[0][:, :30].any() and not maps[0][:, 30:].any()
+    assert np.array_equal(maps[1], _two_blobs())  # no side named: the model's map
+    raw = ModelPerception(_TwoBlobPredictor(), sides=None).saliency(image, ["the left closet handle"])
+    assert np.array_equal(raw[0], _two_blobs())

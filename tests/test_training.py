@@ -208,6 +208,18 @@ def test_cli_train_exports_a_loadable_model(sim_root, tmp_path):
     snap = json.loads((tmp_path / "snap" / "metrics.json").read_text())
     assert snap["train_step"] == 2 and snap["train_snapshot_of"].endswith("step-0000002")
     assert "snapshot" in (tmp_path / "snap" / "MODEL_CARD.md").read_text()
+    # stage 2: fine-tune the exported folder; the card and metrics carry the first stage along
+    stage2 = cfg.to_dict() | {"model": {"pretrained": str(exp)}, "out_dir": str(tmp_path / "run2"),
+                              "export_dir": str(tmp_path / "export2"), "max_steps": 1, "notes": []}
+    path2 = tmp_path / "stage2.yaml"
+    path2.write_text(yaml.safe_dump(stage2))
+    assert main(["train", "--config", str(path2)]) == 0
+    m2 = json.loads((tmp_path / "export2" / "metrics.json").read_text())
+    assert m2["train_pretrained"] == str(exp)
+    assert m2["train_total_elapsed_s"] == pytest.approx(m2["train_elapsed_s"] + metrics["train_elapsed_s"])
+    card2 = (tmp_path / "export2" / "MODEL_CARD.md").read_text()
+    assert "stage 2: fine-tuned" in card2 and f"started from `{exp}` (stage 1): 2 steps" in card2
+    assert f"stage 1 (`{path}`), then `langservo train --config {path2}`" in card2
 
 
 def test_export_of_a_mix_evaluates_each_part_and_repeats_notes(sim_root, tmp_path):

@@ -76,7 +76,9 @@ class DatagenConfig:
     shard; negatives: negative phrases stored per image; min_pixels: smallest referent kept (px);
     n_objects: (min, max) catalogue objects per random scene; task_fraction: share of scenes laid out as a
     random suite task (see ``render_scene``); held_fraction: share of scenes seen during a place stage
-    (an object-object suite task's carried object grasped, in the hand, over or near its container)."""
+    (an object-object suite task's carried object grasped, in the hand, over or near its container);
+    approach_fraction: share of the suite-task scenes seen from part of the way along the grasp stage's
+    approach instead of the start pose (see ``_approach_view``)."""
 
     n: int = 3000
     seed: int = 0
@@ -88,11 +90,12 @@ class DatagenConfig:
     n_objects: tuple[int, int] = (2, 6)
     task_fraction: float = 0.4
     held_fraction: float = 0.0
+    approach_fraction: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (0.0 <= self.task_fraction <= 1.0 and 0.0 <= self.held_fraction <= 1.0):
-            raise ValueError(f"task_fraction and held_fraction must be in [0, 1], got "
-                             f"{self.task_fraction} and {self.held_fraction}")
+        for name in ("task_fraction", "held_fraction", "approach_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.n < 1:
             raise ValueError(f"n must be >= 1, got {self.n}")
         if len(self.fractions) != 3 or abs(sum(self.fractions) - 1.0) > 1e-6 or min(self.fractions) < 0:
@@ -134,12 +137,16 @@ def render_scene(world: Any, scene: int, cfg: DatagenConfig, vocabulary: Sequenc
     rng = np.random.default_rng([cfg.seed, scene])
     task = None
     held = False
+    approach: float | None = None
     if held_task_ids and cfg.held_fraction > 0 and rng.random() < cfg.held_fraction:
         task = held_task_ids[int(rng.integers(len(held_task_ids)))]
         held = _hold_and_view(world, world.reset_task(task, rng), rng)
     elif task_ids and rng.random() < cfg.task_fraction:
         task = task_ids[int(rng.integers(len(task_ids)))]
-        world.reset_task(task, rng)
+        layout = world.reset_task(task, rng)
+        # Drawn only when asked for, so that datasets made without approach views keep their scenes.
+        if cfg.approach_fraction > 0 and rng.random() < cfg.approach_fraction:
+            approach = _approach_view(world, layout, rng)
     else:
         world.reset_random_scene(rng, n_objects=cfg.n_objects)
     obs = world.observe()
@@ -161,8 +168,11 @@ def render_scene(world: Any, scene: int, cfg: DatagenConfig, vocabulary: Sequenc
                     break
         referents.append({"phrase": r.phrase, "phrases": list(r.phrases), "kind": r.kind, "name": r.name,
                           "mask": i, "parent": parent, "pixels": int(r.mask.sum())})
-    return obs.rgb, masks, {"scene": scene, "task": task, "held": held, "referents": referents,
-                            "negatives": negs, "scene_phrases": scene_phrases}
+    record = {"scene": scene, "task": task, "held": held, "referents": referents, "negatives": negs,
+              "scene_phrases": scene_phrases}
+    if approach is not None:
+        record["approach"] = round(approach, 3)
+    return obs.rgb, masks, record
 
 
 def _hold_and_view(world: Any, scene: Any, rng: np.random.Generator) -> bool:
@@ -190,6 +200,37 @@ def _hold_and_view(world: Any, scene: Any, rng: np.random.Generator) -> bool:
     robot.move_hand_to(Pose(hand.R, goal), duration=max(0.3, float(np.linalg.norm(goal - hand.t)) / 0.15))
     world.step_time(0.2)
     return robot.holding() is not None
+
+
+def _approach_view(world: Any, scene: Any, rng: np.random.Generator) -> float:
+    """Move the hand of a fresh task ``scene`` a random share (40-100 %) of the way from its start pose
+    to where a converged grasp-stage servo would put it (the scripted ``align_gripper``: the grasp target
+    on the gripper point's ray, fingers across its long axis for parts, at a depth between the start's
+    and 10 cm past the gripper point), in a straight line with the rotation slerped, as the servo moves
+    the camera. The servo sees such views on its way in - the target large, near the bottom of the image
+    and partly behind the fingers - and the start poses never show them. Returns the share moved."""
+    import pybullet as pb
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from langservo.sim.robot import Pose
+    from langservo.sim.scripted import align_gripper
+
+    robot = world.robot
+    q0 = robot.joint_positions()
+    start = robot.hand_pose()
+    obj = scene.grasp_object
+    part = scene.target_part.name if scene.target_part is not None and scene.carried is None else None
+    lo, hi = pb.getAABB(obj.body, -1, physicsClientId=world.client)
+    # the camera is about 15 cm behind the gripper point: a standoff of (distance - 0.15) keeps the depth
+    start_dist = float(np.linalg.norm(robot.camera_pose().t - (np.asarray(lo) + np.asarray(hi)) / 2))
+    standoff = float(rng.uniform(0.1, max(0.1, start_dist - 0.15)))
+    align_gripper(world, obj, part, standoff=standoff, across_long_axis=part is not None or rng.random() < 0.5)
+    goal = robot.hand_pose()
+    share = float(rng.uniform(0.4, 1.0))
+    turn = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([start.R, goal.R])))([share]).as_matrix()[0]
+    robot.reset_joints(q0)  # IK from the start joints keeps the arm on the start's branch
+    robot.solve_ik(Pose(turn, start.t + share * (goal.t - start.t)), iterations=10)
+    return share
 
 
 def _aabb_xy(world: Any, body: int) -> tuple[np.ndarray, np.ndarray]:

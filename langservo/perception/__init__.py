@@ -1,6 +1,7 @@
 """Perception front-ends behind one interface: an RGB frame and prompts in, saliency maps out.
 
-- `ModelPerception`: CLIPU2Net through `SegmentationPredictor` (the paper's system).
+- `ModelPerception`: CLIPU2Net through `SegmentationPredictor` (the paper's system), with the
+  named side kept where a map splits in two (`sides`).
 - `OraclePerception`: ground-truth masks of the phrase's object/part (tests control alone).
 - `TrackingPerception`: the paper's classical comparison (Vita-style): regions annotated once on the
   first frame, then tracked with KLT optical flow, never re-detected.
@@ -10,12 +11,14 @@ from langservo.perception.base import Perception, MaskLookup
 from langservo.perception.classical import TrackingConfig, TrackingPerception
 from langservo.perception.model import ModelPerception
 from langservo.perception.oracle import OraclePerception
+from langservo.perception.sides import SideFilterConfig
 
 __all__ = [
     "MaskLookup",
     "ModelPerception",
     "OraclePerception",
     "Perception",
+    "SideFilterConfig",
     "TrackingConfig",
     "TrackingPerception",
 ]

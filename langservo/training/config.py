@@ -105,6 +105,8 @@ class TrainConfig:
     progress: bool = True
     notes: list[str] = field(default_factory=list)  # free text for the model card (e.g. how the run went)
     prompts_per_image: int = 1
+    # The file this config was read from (set by load_train_config): the model card's "reproduce" line.
+    recipe: str | None = None
 
     def __post_init__(self) -> None:
         if self.precision not in ("auto", "fp32", "bf16", "fp16"):
@@ -169,4 +171,5 @@ def load_train_config(path: str | Path, overrides: dict[str, Any] | None = None)
     if not isinstance(data, dict):
         raise ValueError(f"training config {p} must be a mapping of keys to values")
     data.update(overrides or {})
+    data["recipe"] = str(path)  # the file read, whatever a copied config said
     return TrainConfig.from_dict(data)

@@ -78,6 +78,12 @@ def export_model(model: Any, config: TrainConfig, dest: str | Path, train_info: 
                     continue
                 metrics.update({f"{split}_{prefix}{k}": v for k, v in res.items()})
     metrics.update({f"train_{k}": v for k, v in train_info.items()})
+    parent = parent_training(config)
+    if parent is not None:  # a fine-tuned model's training time includes the model it started from
+        metrics["train_pretrained"] = config.model.pretrained
+        metrics["train_total_elapsed_s"] = (metrics.get("train_elapsed_s", 0.0)
+                                            + parent["metrics"].get("train_total_elapsed_s",
+                                                                    parent["metrics"].get("train_elapsed_s", 0.0)))
     metrics["evaluation_threshold"] = ev.threshold
     model.save_pretrained(dest, self_contained=True)
     write_text_atomic(dest / "train_config.json", json.dumps(config.to_dict(), indent=2) + "\n")
@@ -88,6 +94,23 @@ def export_model(model: Any, config: TrainConfig, dest: str | Path, train_info: 
     write_text_atomic(dest / "metrics.json", json.dumps(metrics, indent=2, sort_keys=True) + "\n")
     write_text_atomic(dest / "MODEL_CARD.md", model_card(model, config, metrics))
     return metrics
+
+
+def parent_training(config: TrainConfig) -> dict[str, Any] | None:
+    """The exported folder a fine-tuning run started from (``model.pretrained``): its metrics.json and
+    train_config.json, or None when the run did not start from such a folder (from scratch, or a hub id)."""
+    if config.model.pretrained is None:
+        return None
+    folder = Path(config.model.pretrained)
+    try:
+        metrics = json.loads((folder / "metrics.json").read_text())
+    except (OSError, ValueError):
+        return None
+    try:
+        train_config = json.loads((folder / "train_config.json").read_text())
+    except (OSError, ValueError):
+        train_config = {}
+    return {"folder": str(folder), "metrics": metrics, "config": train_config}
 
 
 def _fmt(metrics: dict[str, Any], key: str, fmt: str = "{:.3f}") -> str:
@@ -110,14 +133,36 @@ def _batch_line(config: TrainConfig) -> str:
     return f"{config.batch_size} samples"
 
 
+def _parent_lines(parent: dict[str, Any], metrics: dict[str, Any]) -> list[str]:
+    """The model-card lines on the stage a fine-tuned model started from."""
+    pm, pc = parent["metrics"], parent["config"]
+    total = metrics.get("train_total_elapsed_s", 0.0) / 60
+    data = pc.get("data")
+    data_text = ""
+    if isinstance(data, dict):
+        try:
+            data_text = f" on {_data_line(DatasetSpec.from_dict(data))}"
+        except (TypeError, ValueError):
+            data_text = ""
+    return [
+        f"- started from `{parent['folder']}` (stage 1): {pm.get('train_step')} steps, "
+        f"{pm.get('train_samples_seen')} samples, {pm.get('train_elapsed_s', 0.0) / 60:.1f} min{data_text}",
+        *[f"- stage 1: {note}" for note in pc.get("notes", [])],
+        f"- both stages together: {total:.1f} min of training",
+    ]
+
+
 def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
     """MODEL_CARD.md: what the model is, how and on what it was trained, for how long, its numbers."""
     s = model.parameter_summary()
     cc = model.config.clip_config or {}
     vc, tc = cc.get("vision_config", {}), cc.get("text_config", {})
     minutes = metrics.get("train_elapsed_s", 0.0) / 60
+    parent = parent_training(config)
+    recipe = config.recipe or "the training config"
     lines = [
-        "# Built-in CLIPU2Net (compact, trained from scratch on simulator data)",
+        "# Built-in CLIPU2Net (compact, trained from scratch on simulator data)"
+        + (" - stage 2: fine-tuned" if parent else ""),
         "",
         "## What it is",
         "",
@@ -149,13 +194,15 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
         f"{config.warmup_steps} warm-up steps and cosine annealing, weight decay {config.weight_decay}, "
         f"{metrics.get('train_precision')} autocast, flips (left/right swapped in phrases) and colour jitter",
         f"- loss: sum over S_fuse and S1..S4 of focal + Dice, weights {list(config.loss.weights)}",
-        f"- wall time {minutes:.1f} min on {metrics.get('train_device', 'cpu')} "
+        f"- {'this stage: ' if parent else ''}wall time {minutes:.1f} min on {metrics.get('train_device', 'cpu')} "
         f"({metrics.get('train_hardware', '')}); mean throughput {_fmt(metrics, 'train_images_per_s', '{:.1f}')} "
         "samples/s",
         f"- final training loss {_fmt(metrics, 'train_final_loss', '{:.4f}')}",
         *[f"- {note}" for note in config.notes],
-        "- reproduce: `langservo datagen` with the settings in the data folder's index.json, then "
-        "`langservo train --config configs/builtin.yaml` (resumable: run it again after an interruption)",
+        *(_parent_lines(parent, metrics) if parent else []),
+        "- reproduce: `langservo datagen` with the settings in the data folders' index.json, then "
+        + (f"stage 1 (`{parent['config'].get('recipe') or 'its training config'}`), then " if parent else "")
+        + f"`langservo train --config {recipe}` (resumable: run it again after an interruption)",
         *([f"- **snapshot**: exported from checkpoint `{Path(metrics['train_snapshot_of']).name}` of a run still in "
            f"progress ({metrics.get('train_step')} of {config.max_steps} steps); the finished run replaces it", ""]
           if metrics.get("train_snapshot_of") else [""]),
@@ -170,6 +217,15 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
                 name = f"{split} (`{spec.root}`)" if config.data.name == "mix" else split
                 lines.append(f"| {name} | " + " | ".join(_fmt(metrics, f"{split}_{prefix}{k}") for k in (
                     "miou", "ciou", "miou_object", "miou_part", "part_object_iou", "part_leak", "negative_fp")) + " |")
+    if parent is not None:
+        lines += ["", f"Stage 1 (`{parent['folder']}`, its own numbers on its own test splits):", "",
+                  "| split | mIoU | cIoU | mIoU objects | mIoU parts |", "|---|---:|---:|---:|---:|"]
+        pm = parent["metrics"]
+        for key in sorted(k for k in pm if k.startswith("test_") and k.endswith("miou")
+                          and not k.endswith(("_object_miou", "_part_miou"))):
+            prefix = key[len("test_"):-len("miou")]
+            lines.append(f"| test {prefix.rstrip('_') or '(headline)'} | " + " | ".join(
+                _fmt(pm, f"test_{prefix}{k}") for k in ("miou", "ciou", "miou_object", "miou_part")) + " |")
     lines += [
         "",
         "mIoU: mean IoU over tasks; cIoU: sum of intersections / sum of unions (PhraseCut protocol). "

@@ -1,0 +1,47 @@
+# Stage 2 of the built-in model: the stage-1 model (configs/builtin.yaml, exported to runs/builtin/export)
+# fine-tuned with more weight on the suite's own scenes. Stage 1 saw suite-task layouts in 40% of
+# runs/sim-builtin's scenes only, and its masks were weakest exactly there: the fork on the grey plate and
+# the spoon's handle in the bowl got no pixel above threshold on most training views of those tasks.
+# 1) stage 1 as in configs/builtin.yaml, then
+#    langservo datagen --out runs/sim-tasks --n 3000 --seed 3 --image-size 160 --shard-size 100 \
+#        --fractions 0.9,0.05,0.05 --task-fraction 1.0 --held-fraction 0.25
+# 2) langservo train --config configs/builtin-tasks.yaml      (re-run the same command to resume)
+# runs/sim-tasks: every scene a suite task (a quarter of them in a place stage); it is listed twice and the
+# stage-1 data stay in the mix so that random scenes are not forgotten. The headline test split is still
+# runs/sim-builtin's (listed first), so the numbers compare with stage 1's.
+data:
+  name: mix
+  split: train
+  negative_prob: 0.15
+  parts:
+    - {name: sim, root: runs/sim-builtin}
+    - {name: sim, root: runs/sim-extra}
+    - {name: sim, root: runs/sim-held}
+    - {name: sim, root: runs/sim-tasks}
+    - {name: sim, root: runs/sim-tasks}
+model:
+  pretrained: runs/builtin/export
+evaluation:
+  split: test
+out_dir: runs/builtin-tasks
+export_dir: langservo/segmentation/builtin
+export_on_stop: true
+max_steps: 1400
+max_minutes: 60
+batch_size: 16
+micro_batch_size: 8
+prompts_per_image: 4
+lr: 0.0002
+warmup_steps: 30
+min_lr_ratio: 0.05
+weight_decay: 0.01
+precision: bf16
+torch_threads: 2
+num_workers: 0
+flip_prob: 0.5
+jitter: 0.15
+checkpoint_every: 50
+keep_checkpoints: 2
+log_every: 5
+seed: 1
+progress: false
