@@ -4,9 +4,11 @@
 # the spoon's handle in the bowl got no pixel above threshold on most training views of those tasks.
 # 1) stage 1 as in configs/builtin.yaml, then
 #    langservo datagen --out runs/sim-tasks --n 3000 --seed 3 --image-size 160 --shard-size 100 \
-#        --fractions 0.9,0.05,0.05 --task-fraction 1.0 --held-fraction 0.25
+#        --fractions 0.9,0.05,0.05 --task-fraction 1.0 --held-fraction 0.25 --approach-fraction 0.6
 # 2) langservo train --config configs/builtin-tasks.yaml      (re-run the same command to resume)
-# runs/sim-tasks: every scene a suite task (a quarter of them in a place stage); it is listed twice and the
+# runs/sim-tasks: every scene a suite task: a quarter in a place stage, and 60% of the others seen part of the
+# way along the grasp stage's approach (the target near the fingers, large, partly hidden), a view that the
+# start poses never show and where stage 1 dropped the closet handle; it is listed twice and the
 # stage-1 data stay in the mix so that random scenes are not forgotten. The headline test split is still
 # runs/sim-builtin's (listed first), so the numbers compare with stage 1's.
 data:
