@@ -47,3 +47,5 @@ keep_checkpoints: 2
 log_every: 5
 seed: 1
 progress: false
+notes:
+  - "stage 1 is `langservo train --config configs/builtin.yaml` (its folder was exported before runs recorded the file they were read from)"

@@ -219,7 +219,7 @@ def test_cli_train_exports_a_loadable_model(sim_root, tmp_path):
     assert m2["train_total_elapsed_s"] == pytest.approx(m2["train_elapsed_s"] + metrics["train_elapsed_s"])
     card2 = (tmp_path / "export2" / "MODEL_CARD.md").read_text()
     assert "stage 2: fine-tuned" in card2 and f"started from `{exp}` (stage 1): 2 steps" in card2
-    assert f"stage 1 (`{path}`), then `langservo train --config {path2}`" in card2
+    assert f"stage 1 (`langservo train --config {path}`), then `langservo train --config {path2}`" in card2
 
 
 def test_export_of_a_mix_evaluates_each_part_and_repeats_notes(sim_root, tmp_path):

@@ -39,7 +39,7 @@ class SideFilterConfig:
     px so that its soft edge below the threshold survives."""
 
     threshold: float = 0.5
-    min_share: float = 0.3
+    min_share: float = 0.1
     margin_px: int = 3
 
     def __post_init__(self) -> None:

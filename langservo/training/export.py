@@ -152,6 +152,13 @@ def _parent_lines(parent: dict[str, Any], metrics: dict[str, Any]) -> list[str]:
     ]
 
 
+def _parent_recipe(parent: dict[str, Any]) -> str:
+    recipe = parent["config"].get("recipe")
+    if recipe:
+        return f"stage 1 (`langservo train --config {recipe}`), then "
+    return f"stage 1 (the settings in `{parent['folder']}/train_config.json`), then "
+
+
 def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
     """MODEL_CARD.md: what the model is, how and on what it was trained, for how long, its numbers."""
     s = model.parameter_summary()
@@ -201,7 +208,7 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
         *[f"- {note}" for note in config.notes],
         *(_parent_lines(parent, metrics) if parent else []),
         "- reproduce: `langservo datagen` with the settings in the data folders' index.json, then "
-        + (f"stage 1 (`{parent['config'].get('recipe') or 'its training config'}`), then " if parent else "")
+        + (_parent_recipe(parent) if parent else "")
         + f"`langservo train --config {recipe}` (resumable: run it again after an interruption)",
         *([f"- **snapshot**: exported from checkpoint `{Path(metrics['train_snapshot_of']).name}` of a run still in "
            f"progress ({metrics.get('train_step')} of {config.max_steps} steps); the finished run replaces it", ""]
