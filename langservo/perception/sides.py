@@ -4,9 +4,10 @@ The built-in compact model marks both handles of a double closet for "the left c
 "the right closet handle" alike: its masked fusion lets no image token see another, so "left of the other
 one" can only come from the convolutional decoder, which is too small to learn it (on its test split the
 mask for the left handle overlaps the right handle as much as the left). When a phrase names one side and
-the above-threshold map falls into two or more regions of similar size, this keeps the region on that side
-of the image and zeroes the others. A map with one region (one handle in view, or the model got it right)
-is returned unchanged, so the filter costs a model that does tell sides apart nothing.
+the above-threshold map falls into two or more regions (each at least a tenth of the largest: a handle half
+hidden under the fingers is still one), this keeps the region furthest to that side of the image and zeroes
+the others. A map with one region (one handle in view, or the model got it right) is returned unchanged,
+so the filter costs a model that does tell sides apart nothing.
 
 Sides are the image's: the eye-in-hand camera looks at the scene from the front, as a person standing
 there would, and the simulator names the closet's doors that way.
