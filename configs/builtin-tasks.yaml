@@ -6,6 +6,7 @@
 #    langservo datagen --out runs/sim-tasks --n 3000 --seed 3 --image-size 160 --shard-size 100 \
 #        --fractions 0.9,0.05,0.05 --task-fraction 1.0 --held-fraction 0.25 --approach-fraction 0.6
 # 2) langservo train --config configs/builtin-tasks.yaml      (re-run the same command to resume)
+# It exports to runs/builtin-tasks/export, which configs/builtin-hard.yaml (stage 3) fine-tunes into the package.
 # runs/sim-tasks: every scene a suite task: a quarter in a place stage, and 60% of the others seen part of the
 # way along the grasp stage's approach (the target near the fingers, large, partly hidden), a view that the
 # start poses never show and where stage 1 dropped the closet handle; it is listed twice and the
@@ -26,7 +27,7 @@ model:
 evaluation:
   split: test
 out_dir: runs/builtin-tasks
-export_dir: langservo/segmentation/builtin
+export_dir: runs/builtin-tasks/export
 export_on_stop: true
 max_steps: 1400
 max_minutes: 60

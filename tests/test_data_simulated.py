@@ -102,6 +102,20 @@ def test_approach_views_bring_the_grasp_target_to_the_gripper_point():
         DatagenConfig(approach_fraction=-0.1)
 
 
+@pytest.mark.e2e
+def test_datagen_can_lay_out_chosen_suite_rows_only(tmp_path):
+    out = tmp_path / "rows"
+    cfg = DatagenConfig(n=3, image_size=32, shard_size=3, fractions=(1.0, 0.0, 0.0), task_fraction=1.0,
+                        tasks=("rg01", "po01"))
+    generate(out, cfg, progress=False)
+    records = json.loads((out / "train" / "shard-00000.json").read_text())["images"]
+    assert {r["task"] for r in records} <= {"rg01", "po01"} and len(records) == 3
+    assert json.loads((out / "index.json").read_text())["config"]["tasks"] == ["rg01", "po01"]
+    generate(out, cfg, progress=False)  # the same settings resume (the list read back equals the tuple)
+    with pytest.raises(ValueError, match="suite row ids"):
+        DatagenConfig(tasks=("rg01", "zz99"))
+
+
 def test_datasets_made_before_held_fraction_still_resume(tmp_path):
     out = tmp_path / "old"
     out.mkdir()

@@ -220,6 +220,18 @@ def test_cli_train_exports_a_loadable_model(sim_root, tmp_path):
     card2 = (tmp_path / "export2" / "MODEL_CARD.md").read_text()
     assert "stage 2: fine-tuned" in card2 and f"started from `{exp}` (stage 1): 2 steps" in card2
     assert f"stage 1 (`langservo train --config {path}`), then `langservo train --config {path2}`" in card2
+    # a third stage names the second, and the second's own start
+    stage3 = stage2 | {"model": {"pretrained": str(tmp_path / "export2")}, "out_dir": str(tmp_path / "run3"),
+                       "export_dir": str(tmp_path / "export3")}
+    path3 = tmp_path / "stage3.yaml"
+    path3.write_text(yaml.safe_dump(stage3))
+    assert main(["train", "--config", str(path3)]) == 0
+    m3 = json.loads((tmp_path / "export3" / "metrics.json").read_text())
+    assert m3["train_stage"] == 3 and m2["train_stage"] == 2
+    assert m3["train_total_elapsed_s"] == pytest.approx(m3["train_elapsed_s"] + m2["train_total_elapsed_s"])
+    card3 = (tmp_path / "export3" / "MODEL_CARD.md").read_text()
+    assert "stage 3: fine-tuned" in card3 and f"(stage 2, itself fine-tuned from `{exp}`)" in card3
+    assert "all 3 stages together" in card3 and f"stages 1 to 2 (the last: `langservo train --config {path2}`)" in card3
 
 
 def test_export_of_a_mix_evaluates_each_part_and_repeats_notes(sim_root, tmp_path):

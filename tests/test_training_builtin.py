@@ -13,23 +13,24 @@ ROOT = Path(__file__).resolve().parent.parent
 BUILTIN = ROOT / "langservo" / "segmentation" / "builtin"
 
 
-def test_builtin_recipe_parses_and_its_second_stage_targets_the_package_folder():
-    stage1 = load_train_config(ROOT / "configs" / "builtin.yaml")
-    stage2 = load_train_config(ROOT / "configs" / "builtin-tasks.yaml")
-    # stage 1 trains from scratch; stage 2 fine-tunes stage 1's export into the package
-    assert stage2.model.pretrained is not None and Path(stage2.model.pretrained) == Path(stage1.export_dir)
-    assert Path(stage2.export_dir) == Path("langservo/segmentation/builtin")
-    assert Path(stage1.out_dir) != Path(stage2.out_dir)  # their checkpoints must not resume each other
-    for cfg in (stage1, stage2):
-        # simulated data only: the scene dataset first (its test split gives the headline numbers), then
-        # the place-stage views and the suite-task scenes
+def test_builtin_recipe_parses_and_its_last_stage_targets_the_package_folder():
+    stages = [load_train_config(ROOT / "configs" / name)
+              for name in ("builtin.yaml", "builtin-tasks.yaml", "builtin-hard.yaml")]
+    # stage 1 trains from scratch; each later stage fine-tunes the previous one's export; the last one
+    # exports into the package
+    for before, after in zip(stages, stages[1:]):
+        assert after.model.pretrained is not None and Path(after.model.pretrained) == Path(before.export_dir)
+    assert Path(stages[-1].export_dir) == Path("langservo/segmentation/builtin")
+    assert len({Path(c.out_dir) for c in stages}) == len(stages)  # their checkpoints must not resume each other
+    for cfg in stages:
+        # simulated data only: the scene dataset first (its test split gives the headline numbers)
         assert cfg.data.name == "mix" and cfg.evaluation.split == "test"
         assert [p.name for p in cfg.data.parts] == ["sim"] * len(cfg.data.parts)
         assert cfg.data.parts[0].root == "runs/sim-builtin"
-    assert stage1.model.compact is not None and stage1.model.build_tokenizer
-    assert stage1.model.freeze_backbone is None  # compact() trains the backbone
-    # each stage stops itself within the issue's 3 h (the folder test checks the time both took)
-    assert all(c.max_minutes is not None and c.max_minutes <= 180 for c in (stage1, stage2))
+        # each stage stops itself within the issue's 3 h (the folder test checks the time all took)
+        assert cfg.max_minutes is not None and cfg.max_minutes <= 180
+    assert stages[0].model.compact is not None and stages[0].model.build_tokenizer
+    assert stages[0].model.freeze_backbone is None  # compact() trains the backbone
 
 
 @pytest.mark.e2e

@@ -24,6 +24,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="share of scenes seen in a place stage (carried object in the hand, near its container)")
     p.add_argument("--approach-fraction", type=float, default=0.0,
                    help="share of the suite-task scenes seen part of the way along the grasp approach")
+    p.add_argument("--tasks", default=None,
+                   help="suite row ids that task and held scenes are laid out as, comma separated (default all)")
     p.add_argument("--workers", type=int, default=1, help="rendering processes")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
@@ -38,7 +40,8 @@ def _datagen(args: argparse.Namespace) -> int:
         cfg = DatagenConfig(n=args.n, seed=args.seed, image_size=args.image_size, shard_size=args.shard_size,
                             fractions=fractions, task_fraction=args.task_fraction,
                             held_fraction=args.held_fraction,
-                            approach_fraction=args.approach_fraction)  # type: ignore[arg-type]
+                            approach_fraction=args.approach_fraction,
+                            tasks=None if args.tasks is None else tuple(t.strip() for t in args.tasks.split(",") if t.strip()))  # type: ignore[arg-type]
     except ValueError as exc:
         print(f"datagen: {exc}", file=sys.stderr)
         return 2

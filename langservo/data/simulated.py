@@ -78,7 +78,8 @@ class DatagenConfig:
     random suite task (see ``render_scene``); held_fraction: share of scenes seen during a place stage
     (an object-object suite task's carried object grasped, in the hand, over or near its container);
     approach_fraction: share of the suite-task scenes seen from part of the way along the grasp stage's
-    approach instead of the start pose (see ``_approach_view``)."""
+    approach instead of the start pose (see ``_approach_view``); tasks: the suite rows that task and
+    held scenes are laid out as (None: all 46), e.g. to render more views of the rows a model fails on."""
 
     n: int = 3000
     seed: int = 0
@@ -91,8 +92,16 @@ class DatagenConfig:
     task_fraction: float = 0.4
     held_fraction: float = 0.0
     approach_fraction: float = 0.0
+    tasks: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.tasks is not None:
+            from langservo.suite import load_tasks
+
+            known = [t.id for t in load_tasks()]
+            unknown = [t for t in self.tasks if t not in known]
+            if unknown or not self.tasks:
+                raise ValueError(f"tasks must be suite row ids, got unknown {unknown or 'none'}; known: {', '.join(known)}")
         for name in ("task_fraction", "held_fraction", "approach_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
@@ -247,7 +256,7 @@ def _render_shard(args: tuple[str, int, int, int, DatagenConfig, str, list[str]]
 
     from langservo.suite import load_tasks
 
-    tasks = load_tasks()
+    tasks = [t for t in load_tasks() if cfg.tasks is None or t.id in cfg.tasks]
     task_ids = [t.id for t in tasks]
     held_ids = [t.id for t in tasks if t.prompt_carried]
     images, masks, records = [], [], []
@@ -315,6 +324,7 @@ def _config_dict(cfg: DatagenConfig) -> dict[str, Any]:
     d = asdict(cfg)
     d["fractions"] = list(cfg.fractions)
     d["n_objects"] = list(cfg.n_objects)
+    d["tasks"] = None if cfg.tasks is None else list(cfg.tasks)
     return d
 
 

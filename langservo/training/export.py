@@ -81,6 +81,7 @@ def export_model(model: Any, config: TrainConfig, dest: str | Path, train_info: 
     parent = parent_training(config)
     if parent is not None:  # a fine-tuned model's training time includes the model it started from
         metrics["train_pretrained"] = config.model.pretrained
+        metrics["train_stage"] = parent_stage(parent["metrics"]) + 1
         metrics["train_total_elapsed_s"] = (metrics.get("train_elapsed_s", 0.0)
                                             + parent["metrics"].get("train_total_elapsed_s",
                                                                     parent["metrics"].get("train_elapsed_s", 0.0)))
@@ -133,9 +134,15 @@ def _batch_line(config: TrainConfig) -> str:
     return f"{config.batch_size} samples"
 
 
+def parent_stage(metrics: dict[str, Any]) -> int:
+    """Which training stage an exported folder's metrics are of (1: from scratch or from a hub model)."""
+    return int(metrics.get("train_stage", 2 if metrics.get("train_pretrained") else 1))
+
+
 def _parent_lines(parent: dict[str, Any], metrics: dict[str, Any]) -> list[str]:
     """The model-card lines on the stage a fine-tuned model started from."""
     pm, pc = parent["metrics"], parent["config"]
+    k = parent_stage(pm)
     total = metrics.get("train_total_elapsed_s", 0.0) / 60
     data = pc.get("data")
     data_text = ""
@@ -144,19 +151,20 @@ def _parent_lines(parent: dict[str, Any], metrics: dict[str, Any]) -> list[str]:
             data_text = f" on {_data_line(DatasetSpec.from_dict(data))}"
         except (TypeError, ValueError):
             data_text = ""
+    itself = f", itself fine-tuned from `{pm['train_pretrained']}`" if pm.get("train_pretrained") else ""
     return [
-        f"- started from `{parent['folder']}` (stage 1): {pm.get('train_step')} steps, "
+        f"- started from `{parent['folder']}` (stage {k}{itself}): {pm.get('train_step')} steps, "
         f"{pm.get('train_samples_seen')} samples, {pm.get('train_elapsed_s', 0.0) / 60:.1f} min{data_text}",
-        *[f"- stage 1: {note}" for note in pc.get("notes", [])],
-        f"- both stages together: {total:.1f} min of training",
+        *[f"- stage {k}: {note}" for note in pc.get("notes", [])],
+        f"- {'both' if k == 1 else f'all {k + 1}'} stages together: {total:.1f} min of training",
     ]
 
 
 def _parent_recipe(parent: dict[str, Any]) -> str:
+    k = parent_stage(parent["metrics"])
     recipe = parent["config"].get("recipe")
-    if recipe:
-        return f"stage 1 (`langservo train --config {recipe}`), then "
-    return f"stage 1 (the settings in `{parent['folder']}/train_config.json`), then "
+    how = f"`langservo train --config {recipe}`" if recipe else f"the settings in `{parent['folder']}/train_config.json`"
+    return f"stage 1 ({how}), then " if k == 1 else f"stages 1 to {k} (the last: {how}), then "
 
 
 def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
@@ -169,7 +177,7 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
     recipe = config.recipe or "the training config"
     lines = [
         "# Built-in CLIPU2Net (compact, trained from scratch on simulator data)"
-        + (" - stage 2: fine-tuned" if parent else ""),
+        + (f" - stage {parent_stage(parent['metrics']) + 1}: fine-tuned" if parent else ""),
         "",
         "## What it is",
         "",
@@ -225,7 +233,8 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
                 lines.append(f"| {name} | " + " | ".join(_fmt(metrics, f"{split}_{prefix}{k}") for k in (
                     "miou", "ciou", "miou_object", "miou_part", "part_object_iou", "part_leak", "negative_fp")) + " |")
     if parent is not None:
-        lines += ["", f"Stage 1 (`{parent['folder']}`, its own numbers on its own test splits):", "",
+        lines += ["", f"Stage {parent_stage(parent['metrics'])} (`{parent['folder']}`, its own numbers on its own "
+                  "test splits):", "",
                   "| split | mIoU | cIoU | mIoU objects | mIoU parts |", "|---|---:|---:|---:|---:|"]
         pm = parent["metrics"]
         for key in sorted(k for k in pm if k.startswith("test_") and k.endswith("miou")

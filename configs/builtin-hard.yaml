@@ -1,0 +1,53 @@
+# Stage 3 of the built-in model: stage 2 (configs/builtin-tasks.yaml, exported to runs/builtin-tasks/export)
+# fine-tuned with the suite rows its masks were empty or wrong on weighted up. On its own training views of
+# runs/sim-tasks, stage 2's mean IoU was 0.00 for the fork in the plate (rg25, 47 views), the spoon's handle
+# in the bowl (rg26, 39) and the marker pens in the hand over the basket (pp11 place stage, 59), 0.43-0.47 for
+# the closet handles (po01, po02) and the butter knife's handle (rg31); every other row's key phrase was
+# above 0.5. A check that these views can be learned at all: 40 steps of 8 on the rg25/rg26 views alone
+# took their IoU from 0.00 to 0.60.
+# 1) stages 1 and 2 as in configs/builtin.yaml and configs/builtin-tasks.yaml, then
+#    langservo datagen --out runs/sim-hard --n 700 --seed 4 --image-size 160 --shard-size 50 \
+#        --fractions 0.9,0.05,0.05 --task-fraction 1.0 --held-fraction 0.25 --approach-fraction 0.6 \
+#        --tasks rg25,rg26,rg31,pp11,po01,po02
+# 2) langservo train --config configs/builtin-hard.yaml      (re-run the same command to resume)
+# runs/sim-hard: new scenes (seed 4) of those six rows only (start, approach and place views); listed twice,
+# with every earlier dataset still in the mix. Headline numbers: runs/sim-builtin's test split, as before.
+data:
+  name: mix
+  split: train
+  negative_prob: 0.15
+  parts:
+    - {name: sim, root: runs/sim-builtin}
+    - {name: sim, root: runs/sim-extra}
+    - {name: sim, root: runs/sim-held}
+    - {name: sim, root: runs/sim-tasks}
+    - {name: sim, root: runs/sim-hard}
+    - {name: sim, root: runs/sim-hard}
+model:
+  pretrained: runs/builtin-tasks/export
+evaluation:
+  split: test
+out_dir: runs/builtin-hard
+export_dir: langservo/segmentation/builtin
+export_on_stop: true
+max_steps: 600
+max_minutes: 25
+batch_size: 16
+micro_batch_size: 8
+prompts_per_image: 4
+lr: 0.0001
+warmup_steps: 20
+min_lr_ratio: 0.1
+weight_decay: 0.01
+precision: bf16
+torch_threads: 2
+num_workers: 0
+flip_prob: 0.5
+jitter: 0.15
+checkpoint_every: 50
+keep_checkpoints: 2
+log_every: 5
+seed: 2
+progress: false
+notes:
+  - "stage 1 is `langservo train --config configs/builtin.yaml` (its folder was exported before runs recorded the file they were read from)"
