@@ -23,6 +23,10 @@ data:
     - {name: sim, root: runs/sim-tasks}
     - {name: sim, root: runs/sim-hard}
     - {name: sim, root: runs/sim-hard}
+    - {name: sim, root: runs/sim-hard}
+    - {name: sim, root: runs/sim-hard}
+    - {name: sim, root: runs/sim-hard}
+    - {name: sim, root: runs/sim-hard}
 model:
   pretrained: runs/builtin-tasks/export
 evaluation:
@@ -35,7 +39,7 @@ max_minutes: 25
 batch_size: 16
 micro_batch_size: 8
 prompts_per_image: 4
-lr: 0.0001
+lr: 0.0002
 warmup_steps: 20
 min_lr_ratio: 0.1
 weight_decay: 0.01
