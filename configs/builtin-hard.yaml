@@ -12,6 +12,9 @@
 # 2) langservo train --config configs/builtin-hard.yaml      (re-run the same command to resume)
 # runs/sim-hard: new scenes (seed 4) of those six rows only (start, approach and place views); listed twice,
 # with every earlier dataset still in the mix. Headline numbers: runs/sim-builtin's test split, as before.
+# Measured and not adopted: listing it six times at lr 2e-4 (test mIoU 0.749, the six rows' split 0.644
+# instead of 0.548) marked the fork on 2 of 3 suite starts, but the suite fell from 85.9/82.6% (seeds 0/1)
+# to 88.0/76.1%: the place-stage rows got worse (docs/results/RUNS.md, model-v11).
 data:
   name: mix
   split: train
@@ -21,10 +24,6 @@ data:
     - {name: sim, root: runs/sim-extra}
     - {name: sim, root: runs/sim-held}
     - {name: sim, root: runs/sim-tasks}
-    - {name: sim, root: runs/sim-hard}
-    - {name: sim, root: runs/sim-hard}
-    - {name: sim, root: runs/sim-hard}
-    - {name: sim, root: runs/sim-hard}
     - {name: sim, root: runs/sim-hard}
     - {name: sim, root: runs/sim-hard}
 model:
@@ -39,7 +38,7 @@ max_minutes: 25
 batch_size: 16
 micro_batch_size: 8
 prompts_per_image: 4
-lr: 0.0002
+lr: 0.0001
 warmup_steps: 20
 min_lr_ratio: 0.1
 weight_decay: 0.01
