@@ -37,11 +37,12 @@ def _datagen(args: argparse.Namespace) -> int:
 
     try:
         fractions = tuple(float(x) for x in args.fractions.split(","))
+        tasks = None if args.tasks is None else tuple(t.strip() for t in args.tasks.split(",") if t.strip())
         cfg = DatagenConfig(n=args.n, seed=args.seed, image_size=args.image_size, shard_size=args.shard_size,
                             fractions=fractions, task_fraction=args.task_fraction,
                             held_fraction=args.held_fraction,
                             approach_fraction=args.approach_fraction,
-                            tasks=None if args.tasks is None else tuple(t.strip() for t in args.tasks.split(",") if t.strip()))  # type: ignore[arg-type]
+                            tasks=tasks)  # type: ignore[arg-type]
     except ValueError as exc:
         print(f"datagen: {exc}", file=sys.stderr)
         return 2

@@ -237,8 +237,7 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
                   "test splits):", "",
                   "| split | mIoU | cIoU | mIoU objects | mIoU parts |", "|---|---:|---:|---:|---:|"]
         pm = parent["metrics"]
-        for key in sorted(k for k in pm if k.startswith("test_") and k.endswith("miou")
-                          and not k.endswith(("_object_miou", "_part_miou"))):
+        for key in sorted(k for k in pm if k.startswith("test_") and k.endswith("miou")):
             prefix = key[len("test_"):-len("miou")]
             lines.append(f"| test {prefix.rstrip('_') or '(headline)'} | " + " | ".join(
                 _fmt(pm, f"test_{prefix}{k}") for k in ("miou", "ciou", "miou_object", "miou_part")) + " |")
