@@ -16,7 +16,7 @@ from typing import Any
 
 # The paper's first pick-and-place row, from a start the built-in model succeeds from on this machine
 # (seed 1, top view). It is a showcase, not a measure: of seeds 0-3 the current model succeeds from 1
-# only (0 and 3 release the strawberry next to the bowl, 2 does not find it), while the suite's random
+# and 3 (0 loses the bowl in the place stage, 2 does not find the strawberry), while the suite's random
 # starts give the row's rate (docs/results/suite.md). Choose the start with --seed / --view.
 DEMO_TASK = "put the strawberry in the bowl"
 DEMO_SEED = 1

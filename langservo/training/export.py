@@ -160,10 +160,14 @@ def _parent_lines(parent: dict[str, Any], metrics: dict[str, Any]) -> list[str]:
     ]
 
 
+def _how_trained(recipe: str | None, settings: str) -> str:
+    """The command that trained a stage, or its `settings` file when the config was not read from a file."""
+    return f"`langservo train --config {recipe}`" if recipe else f"`langservo train` with the settings in `{settings}`"
+
+
 def _parent_recipe(parent: dict[str, Any]) -> str:
     k = parent_stage(parent["metrics"])
-    recipe = parent["config"].get("recipe")
-    how = f"`langservo train --config {recipe}`" if recipe else f"the settings in `{parent['folder']}/train_config.json`"
+    how = _how_trained(parent["config"].get("recipe"), f"{parent['folder']}/train_config.json")
     return f"stage 1 ({how}), then " if k == 1 else f"stages 1 to {k} (the last: {how}), then "
 
 
@@ -174,10 +178,10 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
     vc, tc = cc.get("vision_config", {}), cc.get("text_config", {})
     minutes = metrics.get("train_elapsed_s", 0.0) / 60
     parent = parent_training(config)
-    recipe = config.recipe or "the training config"
+    stage = parent_stage(parent["metrics"]) + 1 if parent else 1
     lines = [
         "# Built-in CLIPU2Net (compact, trained from scratch on simulator data)"
-        + (f" - stage {parent_stage(parent['metrics']) + 1}: fine-tuned" if parent else ""),
+        + (f" - stage {stage}: fine-tuned" if parent else ""),
         "",
         "## What it is",
         "",
@@ -217,7 +221,7 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
         *(_parent_lines(parent, metrics) if parent else []),
         "- reproduce: `langservo datagen` with the settings in the data folders' index.json, then "
         + (_parent_recipe(parent) if parent else "")
-        + f"`langservo train --config {recipe}` (resumable: run it again after an interruption)",
+        + f"{_how_trained(config.recipe, 'train_config.json')} (resumable: run it again after an interruption)",
         *([f"- **snapshot**: exported from checkpoint `{Path(metrics['train_snapshot_of']).name}` of a run still in "
            f"progress ({metrics.get('train_step')} of {config.max_steps} steps); the finished run replaces it", ""]
           if metrics.get("train_snapshot_of") else [""]),
@@ -233,7 +237,7 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
                 lines.append(f"| {name} | " + " | ".join(_fmt(metrics, f"{split}_{prefix}{k}") for k in (
                     "miou", "ciou", "miou_object", "miou_part", "part_object_iou", "part_leak", "negative_fp")) + " |")
     if parent is not None:
-        lines += ["", f"Stage {parent_stage(parent['metrics'])} (`{parent['folder']}`, its own numbers on its own "
+        lines += ["", f"Stage {stage - 1} (`{parent['folder']}`, its own numbers on its own "
                   "test splits):", "",
                   "| split | mIoU | cIoU | mIoU objects | mIoU parts |", "|---|---:|---:|---:|---:|"]
         pm = parent["metrics"]
