@@ -12,19 +12,15 @@
 # 2) langservo train --config configs/builtin-hard.yaml      (re-run the same command to resume)
 # runs/sim-hard: new scenes (seed 4) of those six rows only (start, approach and place views); listed twice,
 # with every earlier dataset still in the mix. Headline numbers: runs/sim-builtin's test split, as before.
-# The fork and the spoon were then a little brighter than the plate and the bowl under the scene light (SILVER);
-# they are brushed steel now (STEEL in langservo/sim/objects.py), and this stage reads runs/sim-tasks and
-# runs/sim-hard regenerated after that change (same commands and seeds: the same scenes, darker cutlery) plus
-#    langservo datagen --out runs/sim-cutlery --n 400 --seed 5 --image-size 160 --shard-size 50 \
-#        --fractions 0.9,0.05,0.05 --task-fraction 1.0 --held-fraction 0.25 --approach-fraction 0.6 --tasks rg25,rg26
-# listed three times, for 800 steps (stage 2 had read runs/sim-tasks as rendered in SILVER). runs/sim-builtin, sim-extra and sim-held were not regenerated (the
-# headline test split is the same files as before). The fork and the spoon's handle still get no pixel: the
-# prompt reaches the decoder only through the fused tokens (a 10x10 grid at 160 px), and a fork inside the
-# plate shares the plate's tokens; 40 steps on the fork prompt alone learn it (held views 0.00 -> 0.86), but
-# 40 steps on the same images with all their prompts ("the plate" too) leave it at 0.03.
 # Measured and not adopted: listing it six times at lr 2e-4 (test mIoU 0.749, the six rows' split 0.644
 # instead of 0.548) marked the fork on 2 of 3 suite starts, but the suite fell from 85.9/82.6% (seeds 0/1)
 # to 88.0/76.1%: the place-stage rows got worse (docs/results/RUNS.md, model-v11).
+# Also measured and not adopted (model-v12, commit 01ed54a): the fork and spoon drawn in a darker steel, this
+# stage on regenerated data plus 400 fork/spoon scenes listed three times, 800 steps: test mIoU 0.757, but
+# the fork and the spoon's handle still got no pixel and the suite gave 83.7/78.3%. Why these two stay
+# empty: the prompt reaches the decoder only through the fused tokens (10x10 at 160 px); a fork inside the
+# plate shares the plate's tokens. 40 steps on the fork prompt alone learn it (held views 0.00 -> 0.86),
+# 40 steps on the same images with all their prompts ("the plate" too) leave it at 0.03.
 data:
   name: mix
   split: train
@@ -36,9 +32,6 @@ data:
     - {name: sim, root: runs/sim-tasks}
     - {name: sim, root: runs/sim-hard}
     - {name: sim, root: runs/sim-hard}
-    - {name: sim, root: runs/sim-cutlery}
-    - {name: sim, root: runs/sim-cutlery}
-    - {name: sim, root: runs/sim-cutlery}
 model:
   pretrained: runs/builtin-tasks/export
 evaluation:
@@ -46,7 +39,7 @@ evaluation:
 out_dir: runs/builtin-hard
 export_dir: langservo/segmentation/builtin
 export_on_stop: true
-max_steps: 800
+max_steps: 600
 max_minutes: 25
 batch_size: 16
 micro_batch_size: 8

@@ -31,20 +31,6 @@ def test_every_task_builds_with_its_target_in_view():
                 assert world.resolve(scene.place_prompt)[0] is scene.target
 
 
-@pytest.mark.parametrize("task_id,item,container", [("rg25", "the fork", "the plate"),
-                                                     ("rg26", "the handle of the spoon", "the bowl")])
-def test_cutlery_stands_out_from_its_plate_or_bowl(task_id, item, container):
-    # In SILVER the cutlery rendered about 20 grey levels off the white plate under the scene light; the
-    # item's pixels should stand out from the container's around it.
-    with make_world(160) as world:
-        world.reset_task(task_id, np.random.default_rng(0), distractors=0)
-        obs = world.observe()
-        grey = obs.rgb.astype(np.float32).mean(axis=2)
-        on, under = world.mask_for(item, obs), world.mask_for(container, obs)
-        assert on.sum() >= 20 and under.sum() >= 200
-        assert np.median(grey[under]) - np.median(grey[on]) > 40, (np.median(grey[under]), np.median(grey[on]))
-
-
 def test_task_views_and_bad_view():
     with make_world(64) as world:
         rng = np.random.default_rng(1)

@@ -80,9 +80,6 @@ YELLOW = _rgb(0.95, 0.85, 0.1)
 ORANGE = _rgb(0.95, 0.5, 0.05)
 BROWN = _rgb(0.45, 0.25, 0.1)
 SILVER = _rgb(0.75, 0.76, 0.8)
-# Cutlery lies on white plates and in white bowls: at SILVER it rendered only about 20 grey levels off the
-# plate under the scene light (and brighter than it); brushed steel is darker and reads as a thin dark item.
-STEEL = _rgb(0.45, 0.47, 0.53)
 METAL = _rgb(0.6, 0.62, 0.66)
 WOOD = _rgb(0.7, 0.5, 0.3)
 LEAF = _rgb(0.2, 0.5, 0.1)
@@ -231,8 +228,8 @@ def _cutlery() -> list[ObjectSpec]:
     fork = [Link("fork", (
         Shape("box", (0.11, 0.014, 0.006), (-0.03, 0, 0.003)),
         Shape("box", (0.05, 0.026, 0.004), (0.05, 0, 0.002)),
-    ), STEEL, 0.04)]
-    spoon = S.tool("spoon_handle", "spoon_bowl", STEEL, STEEL,
+    ), SILVER, 0.04)]
+    spoon = S.tool("spoon_handle", "spoon_bowl", SILVER, SILVER,
                    Shape("box", (0.12, 0.014, 0.004), (-0.04, 0, 0.002)),
                    (Shape("cylinder", (0.02, 0.006), (0.04, 0, 0.003)),), 0.03, 0.02)
     return [
