@@ -17,8 +17,8 @@
 # to 88.0/76.1%: the place-stage rows got worse (docs/results/RUNS.md, model-v11).
 # Also measured and not adopted (model-v12, commit 01ed54a): the fork and spoon drawn in a darker steel, this
 # stage on regenerated data plus 400 fork/spoon scenes listed three times, 800 steps: test mIoU 0.757, but
-# the fork and the spoon's handle still got no pixel and the suite gave 83.7/78.3%. Why these two stay
-# empty: the prompt reaches the decoder only through the fused tokens (10x10 at 160 px); a fork inside the
+# the fork and the spoon's handle still got no pixel and the suite gave 83.7/78.3%. Likely why these two
+# stay empty: the prompt reaches the decoder only through the fused tokens (10x10 at 160 px); a fork inside the
 # plate shares the plate's tokens. 40 steps on the fork prompt alone learn it (held views 0.00 -> 0.86),
 # 40 steps on the same images with all their prompts ("the plate" too) leave it at 0.03.
 data:
