@@ -110,7 +110,7 @@ def test_parallel_suite_matches_the_serial_one_and_resumes(tmp_path):
     pytest.importorskip("pybullet")
     from langservo.pipeline.suite import run_suite_parallel
 
-    tasks = ("rg01", "rg02")
+    tasks = ("pp01", "pp09")  # pp09 ran differently after pp01 in a reused simulator
     serial = SuiteConfig(perceptions=("oracle",), tasks=tasks, attempts=1, out_dir=tmp_path / "serial", image_size=128)
     run_suite(serial, log=lambda line: None)
     parallel = SuiteConfig(perceptions=("oracle",), tasks=tasks, attempts=1, out_dir=tmp_path / "par", image_size=128)
@@ -118,8 +118,11 @@ def test_parallel_suite_matches_the_serial_one_and_resumes(tmp_path):
     assert summary["targets_run"] == {"oracle": 2}
     par = json.loads((tmp_path / "par" / "results.json").read_text())
     ser = json.loads((tmp_path / "serial" / "results.json").read_text())
-    key = lambda r: (r["task"], r["attempt"], r["seed"], r["success"], r["start"]["start_joints"])  # noqa: E731
-    assert sorted(map(key, par)) == sorted(map(key, ser))  # each attempt's scene: (seed, task, attempt) only
+    key = lambda r: (r["task"], r["attempt"], r["seed"], r["success"], r["start"]["start_joints"],  # noqa: E731
+                     r["iterations"], r["final_errors"])
+    # each attempt depends on (seed, task, attempt) only: its scene and the whole run (a new simulator each,
+    # so pp09 after pp01 in one process runs as pp09 alone in the other)
+    assert sorted(map(key, par)) == sorted(map(key, ser))
     assert (tmp_path / "par" / "suite.md").is_file() and (tmp_path / "par" / "workers" / "2-of-2").is_dir()
     before = (tmp_path / "par" / "workers" / "1-of-2" / "results.json").read_text()
     run_suite_parallel(parallel, 2)  # nothing left to do: the shares' logs are kept as they were

@@ -130,8 +130,12 @@ def run_suite(config: SuiteConfig, log: Callable[[str], None] = print,
     attempts_log = AttemptLog(out / "results.json")
     factories = {m: PerceptionFactory(m, config.model_dir, config.dtype, threads=config.threads).prepare()
                  for m in config.perceptions}
+    # Without a caller's world, every attempt gets a new simulator (about 30 ms): pybullet's state
+    # carries history (body ids, contact caches), so in a reused world an attempt's outcome depended on
+    # the rows run before it, and rerunning one row did not reproduce it.
     own_world = world is None
     world = world or make_sim_world(config.image_size, config.seed)
+    used = False  # has the world run an attempt yet?
     meta = _meta(config)  # the commit that runs now (the tree may move on during a long run)
     try:
         acc = planner_row_accuracy()
@@ -141,6 +145,10 @@ def run_suite(config: SuiteConfig, log: Callable[[str], None] = print,
                 todo = attempts_needed(done, config.attempts)
                 for attempt in range(len(done) + 1, len(done) + todo + 1):  # 1-based, as the paper counts
                     seed = attempt_seed(config.seed, row.id, attempt)
+                    if own_world and used:
+                        world.close()
+                        world = make_sim_world(config.image_size, config.seed)
+                    used = True
                     env = SimTaskEnvironment.reset(world, row.id, seed)
                     facts = environment_facts(env)
                     recorder = None
