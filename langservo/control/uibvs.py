@@ -115,13 +115,17 @@ class UIBVS:
                 continue
             q_last, e_last = q, e
             status = run.monitor.on_error(e)
-            if status == ServoStatus.STALLED and run.result.reestimations < cfg.max_reestimations:
-                # No progress: the Jacobian is off. Explore afresh from here (counts as a re-estimation).
+            wrong_jacobian = status == ServoStatus.STALLED or (status == ServoStatus.DIVERGED
+                                                              and cfg.reexplore_on_divergence)
+            if wrong_jacobian and run.result.reestimations < cfg.max_reestimations:
+                # No progress, or the error keeps growing: the Jacobian is off. Explore afresh from
+                # here (counts as a re-estimation).
                 run.record(e, q, dq, np.zeros(robot.dof))
                 failure = run.reestimate()
                 if failure is not None:
                     return run.finish(failure)
                 run.monitor.reset_stall()
+                run.monitor.reset_motion()
                 q_last = e_last = None
                 continue
             if status is not None:
