@@ -197,6 +197,31 @@ def test_failure_diverged_when_the_target_runs_away():
     assert np.all(np.diff(norms[-5:]) > 0)
 
 
+def test_divergence_reexplores_a_wrong_jacobian_first():
+    # The first exploration sees one column with the wrong sign (the target's visible part changed while
+    # exploring); afterwards the plant is what it is. The error grows along that joint until the run
+    # re-explores, and then converges. With the option off it ends as "diverged".
+    plant = _linear(m=3, n=3, seed=14)
+    true = plant.jacobian.copy()
+    lying = true.copy()
+    lying[:, 0] *= -1.0
+    calls = {"n": 0}
+
+    def measure():
+        calls["n"] += 1
+        if calls["n"] <= 14:  # the first exploration's frames (base + central differences, 2 samples each)
+            return plant.error0 + lying @ plant.positions()
+        return plant.measure()
+
+    # no Broyden updates: only a new exploration can mend the Jacobian
+    cfg = UIBVSConfig(gain=0.5, divergence_steps=3, broyden_alpha=0.0, max_reestimations=1)
+    result = UIBVS(cfg).run(plant, measure, np.full(3, 0.5))
+    assert result.converged and result.reestimations == 1, result.reason
+    plant, calls["n"] = _linear(m=3, n=3, seed=14), 0
+    off = UIBVS(dataclasses.replace(cfg, reexplore_on_divergence=False)).run(plant, measure, np.full(3, 0.5))
+    assert off.reason == ServoStatus.DIVERGED and off.reestimations == 0
+
+
 def test_failure_singular_jacobian():
     # Two error components that move identically: no motion can separate them.
     jac = np.array([[100.0, 20.0, 0.0], [100.0, 20.0, 0.0]])

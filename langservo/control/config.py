@@ -91,9 +91,10 @@ class UIBVSConfig:
     stall_steps: int = 40
     stall_ratio: float = 0.9
     # Divergence: True re-explores the Jacobian as for a stall (within `max_reestimations`) before
-    # ending as "diverged". An exploration taken while the target's visible part changes (the carried
-    # object sliding over the container) can give a column of the wrong sign, and Broyden's rank-one
-    # updates shrink it too slowly to stop the error growing. False: end at once, as before.
+    # ending as "diverged". An exploration can give a column of the wrong sign (oracle's lemon to bowl:
+    # +2174 px/m where the motion gave about -500; the target's visible part changing while exploring
+    # would do it), and Broyden's rank-one updates shrink it too slowly to stop the error growing.
+    # False: end at once, as before.
     reexplore_on_divergence: bool = True
     # Occlusion: while the caller says the target is hidden (run(..., occluded=...)), servo on the error
     # predicted from the last measurement and the Jacobian, e = e_k + J (q - q_k), for at most this
