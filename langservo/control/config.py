@@ -92,8 +92,9 @@ class UIBVSConfig:
     stall_ratio: float = 0.9
     # Divergence: True re-explores the Jacobian as for a stall (within `max_reestimations`) before
     # ending as "diverged". An exploration can give a column of the wrong sign (oracle's lemon to bowl:
-    # +2174 px/m where the motion gave about -500; the target's visible part changing while exploring
-    # would do it), and Broyden's rank-one updates shrink it too slowly to stop the error growing.
+    # +2174 px/m for vy while the error moved the other way; a target whose visible part changes while
+    # exploring would do it), and Broyden's rank-one updates shrink it too slowly to stop the error
+    # growing.
     # False: end at once, as before.
     reexplore_on_divergence: bool = True
     # Occlusion: while the caller says the target is hidden (run(..., occluded=...)), servo on the error
