@@ -124,8 +124,7 @@ class UIBVS:
                 failure = run.reestimate()
                 if failure is not None:
                     return run.finish(failure)
-                run.monitor.reset_stall()
-                run.monitor.reset_motion()
+                run.monitor.reset_stall()  # (a new estimate forgets the divergence history itself)
                 q_last = e_last = None
                 continue
             if status is not None:
