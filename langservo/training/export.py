@@ -139,10 +139,9 @@ def parent_stage(metrics: dict[str, Any]) -> int:
     return int(metrics.get("train_stage", 2 if metrics.get("train_pretrained") else 1))
 
 
-def _parent_lines(parent: dict[str, Any], metrics: dict[str, Any]) -> list[str]:
-    """The model-card lines on the stage a fine-tuned model started from."""
+def _parent_lines(parent: dict[str, Any], metrics: dict[str, Any], k: int) -> list[str]:
+    """The model-card lines on stage `k`, the one a fine-tuned model started from."""
     pm, pc = parent["metrics"], parent["config"]
-    k = parent_stage(pm)
     total = metrics.get("train_total_elapsed_s", 0.0) / 60
     data = pc.get("data")
     data_text = ""
@@ -165,8 +164,8 @@ def _how_trained(recipe: str | None, settings: str) -> str:
     return f"`langservo train --config {recipe}`" if recipe else f"`langservo train` with the settings in `{settings}`"
 
 
-def _parent_recipe(parent: dict[str, Any]) -> str:
-    k = parent_stage(parent["metrics"])
+def _parent_recipe(parent: dict[str, Any], k: int) -> str:
+    """How stages 1 to `k` (the parent's) were trained, for the card's reproduce line."""
     how = _how_trained(parent["config"].get("recipe"), f"{parent['folder']}/train_config.json")
     return f"stage 1 ({how}), then " if k == 1 else f"stages 1 to {k} (the last: {how}), then "
 
@@ -218,9 +217,9 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
         "samples/s",
         f"- final training loss {_fmt(metrics, 'train_final_loss', '{:.4f}')}",
         *[f"- {note}" for note in config.notes],
-        *(_parent_lines(parent, metrics) if parent else []),
+        *(_parent_lines(parent, metrics, stage - 1) if parent else []),
         "- reproduce: `langservo datagen` with the settings in the data folders' index.json, then "
-        + (_parent_recipe(parent) if parent else "")
+        + (_parent_recipe(parent, stage - 1) if parent else "")
         + f"{_how_trained(config.recipe, 'train_config.json')} (resumable: run it again after an interruption)",
         *([f"- **snapshot**: exported from checkpoint `{Path(metrics['train_snapshot_of']).name}` of a run still in "
            f"progress ({metrics.get('train_step')} of {config.max_steps} steps); the finished run replaces it", ""]
