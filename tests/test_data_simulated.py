@@ -116,6 +116,23 @@ def test_datagen_can_lay_out_chosen_suite_rows_only(tmp_path):
         DatagenConfig(tasks=("rg01", "zz99"))
 
 
+def test_datagen_can_draw_scenes_from_chosen_objects(tmp_path):
+    pool = ("fork", "spoon", "butter knife", "plate")
+    cfg = DatagenConfig(n=6, image_size=32, shard_size=6, fractions=(1.0, 0.0, 0.0), task_fraction=0.5,
+                        tasks=("rg25",), objects=pool, task_distractors=(1, 2))
+    generate(tmp_path / "pool", cfg, progress=False)
+    records = json.loads((tmp_path / "pool" / "train" / "shard-00000.json").read_text())["images"]
+    names = {x["name"] for r in records for x in r["referents"] if x["kind"] == "object"}
+    assert names and names <= set(pool)
+    config = json.loads((tmp_path / "pool" / "index.json").read_text())["config"]
+    assert config["objects"] == list(pool) and config["task_distractors"] == [1, 2]
+    generate(tmp_path / "pool", cfg, progress=False)  # resumes with the same settings
+    with pytest.raises(ValueError, match="catalogue object names.*'forkk'"):
+        DatagenConfig(objects=("fork", "forkk"))
+    with pytest.raises(ValueError, match="task_distractors"):
+        DatagenConfig(task_distractors=(3, 1))
+
+
 def test_datasets_made_before_held_fraction_still_resume(tmp_path):
     out = tmp_path / "old"
     out.mkdir()

@@ -42,6 +42,18 @@ def test_task_views_and_bad_view():
             world.reset_task("xx99", rng)
 
 
+def test_distractors_can_be_drawn_from_chosen_objects():
+    with make_world(64) as world:
+        for seed in range(3):
+            scene = world.reset_task("rg25", np.random.default_rng(seed), distractors=2,
+                                     distractor_names=["spoon", "butter knife", "apple"])
+            names = {o.spec.name for o in scene.distractors}
+            assert len(names) == 2 and names <= {"spoon", "butter knife", "apple"}
+        # An allowed object sharing a phrase with the scene (the fork itself) is still left out.
+        scene = world.reset_task("rg25", np.random.default_rng(0), distractors=2, distractor_names=["fork", "spoon"])
+        assert [o.spec.name for o in scene.distractors] == ["spoon"]
+
+
 def test_robot_protocol_cartesian_integrates_executed_motion():
     with make_world(64) as world:
         world.reset_task("rg01", np.random.default_rng(2), view="top", distractors=0)

@@ -26,6 +26,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="share of the suite-task scenes seen part of the way along the grasp approach")
     p.add_argument("--tasks", default=None,
                    help="suite row ids that task and held scenes are laid out as, comma separated (default all)")
+    p.add_argument("--objects", default=None,
+                   help="catalogue objects that random scenes and task-scene distractors are drawn from, comma "
+                        "separated (default every distractor object), e.g. look-alikes to show together")
+    p.add_argument("--task-distractors", default="0,2", help="min,max distractors per task scene")
     p.add_argument("--workers", type=int, default=1, help="rendering processes")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
@@ -38,11 +42,16 @@ def _datagen(args: argparse.Namespace) -> int:
     try:
         fractions = tuple(float(x) for x in args.fractions.split(","))
         tasks = None if args.tasks is None else tuple(t.strip() for t in args.tasks.split(",") if t.strip())
+        objects = None if args.objects is None else tuple(o.strip() for o in args.objects.split(",") if o.strip())
+        task_distractors = tuple(int(x) for x in args.task_distractors.split(","))
+        if len(task_distractors) != 2:
+            raise ValueError(f"--task-distractors must be min,max, got {args.task_distractors!r}")
         cfg = DatagenConfig(n=args.n, seed=args.seed, image_size=args.image_size, shard_size=args.shard_size,
                             fractions=fractions, task_fraction=args.task_fraction,
                             held_fraction=args.held_fraction,
                             approach_fraction=args.approach_fraction,
-                            tasks=tasks)  # type: ignore[arg-type]
+                            tasks=tasks, objects=objects,
+                            task_distractors=task_distractors)  # type: ignore[arg-type]
     except ValueError as exc:
         print(f"datagen: {exc}", file=sys.stderr)
         return 2

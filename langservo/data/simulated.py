@@ -93,6 +93,8 @@ class DatagenConfig:
     held_fraction: float = 0.0
     approach_fraction: float = 0.0
     tasks: tuple[str, ...] | None = None
+    objects: tuple[str, ...] | None = None
+    task_distractors: tuple[int, int] = (0, 2)
 
     def __post_init__(self) -> None:
         if self.tasks is not None:
@@ -102,6 +104,17 @@ class DatagenConfig:
             unknown = [t for t in self.tasks if t not in known]
             if unknown or not self.tasks:
                 raise ValueError(f"tasks must be suite row ids, got unknown {unknown or 'none'}; known: {', '.join(known)}")
+        if self.objects is not None:
+            from langservo.sim.objects import catalogue
+
+            known_objects = [o.name for o in catalogue().objects]
+            unknown_objects = [o for o in self.objects if o not in known_objects]
+            if unknown_objects or not self.objects:
+                raise ValueError(f"objects must be catalogue object names, got unknown {unknown_objects or 'none'}; "
+                                 f"known: {', '.join(known_objects)}")
+        lo, hi = self.task_distractors
+        if not 0 <= lo <= hi:
+            raise ValueError(f"task_distractors must be (min, max) with 0 <= min <= max, got {self.task_distractors}")
         for name in ("task_fraction", "held_fraction", "approach_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
@@ -133,6 +146,14 @@ def shard_name(k: int) -> str:
     return f"shard-{k:05d}"
 
 
+def _reset_task(world: Any, task: str, rng: np.random.Generator, cfg: DatagenConfig) -> Any:
+    """``world.reset_task`` with the config's distractors. The default settings make the same call as
+    before these settings existed, so that older datasets re-render the same scenes."""
+    if cfg.objects is None and cfg.task_distractors == (0, 2):
+        return world.reset_task(task, rng)
+    return world.reset_task(task, rng, distractors=cfg.task_distractors, distractor_names=cfg.objects)
+
+
 def render_scene(world: Any, scene: int, cfg: DatagenConfig, vocabulary: Sequence[str],
                  task_ids: Sequence[str] = (), held_task_ids: Sequence[str] = ()
                  ) -> tuple[np.ndarray, list[np.ndarray], dict[str, Any]]:
@@ -149,15 +170,15 @@ def render_scene(world: Any, scene: int, cfg: DatagenConfig, vocabulary: Sequenc
     approach: float | None = None
     if held_task_ids and cfg.held_fraction > 0 and rng.random() < cfg.held_fraction:
         task = held_task_ids[int(rng.integers(len(held_task_ids)))]
-        held = _hold_and_view(world, world.reset_task(task, rng), rng)
+        held = _hold_and_view(world, _reset_task(world, task, rng, cfg), rng)
     elif task_ids and rng.random() < cfg.task_fraction:
         task = task_ids[int(rng.integers(len(task_ids)))]
-        layout = world.reset_task(task, rng)
+        layout = _reset_task(world, task, rng, cfg)
         # Drawn only when asked for, so that datasets made without approach views keep their scenes.
         if cfg.approach_fraction > 0 and rng.random() < cfg.approach_fraction:
             approach = _approach_view(world, layout, rng)
     else:
-        world.reset_random_scene(rng, n_objects=cfg.n_objects)
+        world.reset_random_scene(rng, n_objects=cfg.n_objects, names=cfg.objects)
     obs = world.observe()
     refs = world.referents(obs, min_pixels=cfg.min_pixels)
     masks = [r.mask for r in refs]
@@ -325,6 +346,8 @@ def _config_dict(cfg: DatagenConfig) -> dict[str, Any]:
     d["fractions"] = list(cfg.fractions)
     d["n_objects"] = list(cfg.n_objects)
     d["tasks"] = None if cfg.tasks is None else list(cfg.tasks)
+    d["objects"] = None if cfg.objects is None else list(cfg.objects)
+    d["task_distractors"] = list(cfg.task_distractors)
     return d
 
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Literal, Sequence
 
 import numpy as np
 import pybullet as pb
@@ -262,8 +262,12 @@ def _views(spec: ObjectSpec, task: TaskRow) -> tuple[str, ...]:
 
 
 def build_task_scene(world: "SimWorld", task_id: str, rng: np.random.Generator, view: str | None = None,
-                     distractors: int | tuple[int, int] = (0, 2)) -> TaskScene:
-    """Place the row's objects and move the arm to a random start pose seeing the grasp target."""
+                     distractors: int | tuple[int, int] = (0, 2),
+                     distractor_names: Sequence[str] | None = None) -> TaskScene:
+    """Place the row's objects and move the arm to a random start pose seeing the grasp target.
+
+    distractor_names: catalogue objects the distractors are drawn from (None: every distractor-ok object);
+    either way an object that shares a phrase with the prompts or the scene is left out."""
     task = get_task(task_id)
     if view not in (None, "top", "front"):
         raise ValueError(f"view must be 'top', 'front' or None, got {view!r}")
@@ -315,8 +319,10 @@ def build_task_scene(world: "SimWorld", task_id: str, rng: np.random.Generator, 
             banned.update(o.spec.phrases)
             for p in o.spec.parts:
                 banned.update(p.phrases)
+        allowed = None if distractor_names is None else set(distractor_names)
         pool = [o.name for o in catalogue().objects
-                if o.distractor_ok and o.name not in used_names and not (banned & _all_phrases(o))]
+                if (o.distractor_ok if allowed is None else o.name in allowed)
+                and o.name not in used_names and not (banned & _all_phrases(o))]
         names = [pool[i] for i in rng.choice(len(pool), size=min(k, len(pool)), replace=False)]
         world.place_random(rng, names, keep=list(world.objects))
     world.settle()

@@ -374,8 +374,9 @@ class SimWorld:
         return objs
 
     def reset_task(self, task_id: str, rng: np.random.Generator, view: Literal["top", "front"] | None = None,
-                   distractors: int | tuple[int, int] = (0, 2)):
-        """Scene for one suite row (see `langservo.sim.tasks.TaskScene`)."""
+                   distractors: int | tuple[int, int] = (0, 2), distractor_names: Sequence[str] | None = None):
+        """Scene for one suite row (see `langservo.sim.tasks.TaskScene`; ``distractor_names`` restricts the
+        distractors to those catalogue objects)."""
         from langservo.sim.tasks import build_task_scene
 
-        return build_task_scene(self, task_id, rng, view, distractors)
+        return build_task_scene(self, task_id, rng, view, distractors, distractor_names)
