@@ -133,6 +133,24 @@ def test_datagen_can_draw_scenes_from_chosen_objects(tmp_path):
         DatagenConfig(task_distractors=(3, 1))
 
 
+def test_datagen_can_paint_the_table_a_random_colour(tmp_path):
+    cfg = DatagenConfig(n=3, image_size=32, shard_size=3, fractions=(1.0, 0.0, 0.0), table_color_fraction=1.0)
+    generate(tmp_path / "tc", cfg, progress=False)
+    records = json.loads((tmp_path / "tc" / "train" / "shard-00000.json").read_text())["images"]
+    rgb = np.load(tmp_path / "tc" / "train" / "shard-00000.npz")["rgb"]
+    colours = [r["table_color"] for r in records]
+    assert len({tuple(c) for c in colours}) == 3 and all(0.1 <= x <= 1.0 for c in colours for x in c)
+    for image, c in zip(rgb, colours):  # the table top (most of a frame) drawn in that colour
+        lit = np.clip(np.array(c) * 255 * 0.92, 0, 255).astype(np.uint8)
+        assert (np.abs(image.astype(int) - lit).max(axis=-1) <= 1).mean() > 0.2
+    plain = DatagenConfig(n=3, image_size=32, shard_size=3, fractions=(1.0, 0.0, 0.0))
+    generate(tmp_path / "plain", plain, progress=False)
+    assert not any("table_color" in r for r in
+                   json.loads((tmp_path / "plain" / "train" / "shard-00000.json").read_text())["images"])
+    with pytest.raises(ValueError, match="table_color_fraction"):
+        DatagenConfig(table_color_fraction=1.5)
+
+
 def test_datasets_made_before_held_fraction_still_resume(tmp_path):
     out = tmp_path / "old"
     out.mkdir()

@@ -54,6 +54,21 @@ def test_distractors_can_be_drawn_from_chosen_objects():
         assert [o.spec.name for o in scene.distractors] == ["spoon"]
 
 
+def test_table_colour_can_be_changed_and_restored():
+    with make_world(32) as world:
+        world.reset_task("rg01", np.random.default_rng(0), view="top", distractors=0)
+        default = world.observe().rgb.copy()
+        world.set_table_color([0.2, 0.4, 0.9])
+        painted = world.observe().rgb
+        table = world.observe().seg == world.table
+        assert table.mean() > 0.2
+        assert np.abs(painted[table].astype(int) - np.array([46, 93, 211])).max() <= 1  # x 255 x 0.92 (lit)
+        world.set_table_color(None)
+        assert np.array_equal(world.observe().rgb, default)
+        with pytest.raises(ValueError, match="table colour"):
+            world.set_table_color([0.2, 2.0, 0.5])
+
+
 def test_robot_protocol_cartesian_integrates_executed_motion():
     with make_world(64) as world:
         world.reset_task("rg01", np.random.default_rng(2), view="top", distractors=0)

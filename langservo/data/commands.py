@@ -30,6 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="catalogue objects that random scenes and task-scene distractors are drawn from, comma "
                         "separated (default every distractor object), e.g. look-alikes to show together")
     p.add_argument("--task-distractors", default="0,2", help="min,max distractors per task scene")
+    p.add_argument("--table-color-fraction", type=float, default=0.0,
+                   help="share of scenes with a random table colour (varied backgrounds)")
     p.add_argument("--workers", type=int, default=1, help="rendering processes")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
@@ -51,7 +53,8 @@ def _datagen(args: argparse.Namespace) -> int:
                             held_fraction=args.held_fraction,
                             approach_fraction=args.approach_fraction,
                             tasks=tasks, objects=objects,
-                            task_distractors=task_distractors)  # type: ignore[arg-type]
+                            task_distractors=task_distractors,
+                            table_color_fraction=args.table_color_fraction)  # type: ignore[arg-type]
     except ValueError as exc:
         print(f"datagen: {exc}", file=sys.stderr)
         return 2

@@ -95,6 +95,7 @@ class DatagenConfig:
     tasks: tuple[str, ...] | None = None
     objects: tuple[str, ...] | None = None
     task_distractors: tuple[int, int] = (0, 2)
+    table_color_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         if self.tasks is not None:
@@ -115,7 +116,7 @@ class DatagenConfig:
         lo, hi = self.task_distractors
         if not 0 <= lo <= hi:
             raise ValueError(f"task_distractors must be (min, max) with 0 <= min <= max, got {self.task_distractors}")
-        for name in ("task_fraction", "held_fraction", "approach_fraction"):
+        for name in ("task_fraction", "held_fraction", "approach_fraction", "table_color_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.n < 1:
@@ -179,6 +180,11 @@ def render_scene(world: Any, scene: int, cfg: DatagenConfig, vocabulary: Sequenc
             approach = _approach_view(world, layout, rng)
     else:
         world.reset_random_scene(rng, n_objects=cfg.n_objects, names=cfg.objects)
+    table: list[float] | None = None
+    if cfg.table_color_fraction > 0:  # drawn only when asked for: datasets made without it keep their scenes
+        if rng.random() < cfg.table_color_fraction:
+            table = [round(float(c), 3) for c in rng.uniform(0.1, 1.0, 3)]
+        world.set_table_color(table)
     obs = world.observe()
     refs = world.referents(obs, min_pixels=cfg.min_pixels)
     masks = [r.mask for r in refs]
@@ -202,6 +208,8 @@ def render_scene(world: Any, scene: int, cfg: DatagenConfig, vocabulary: Sequenc
               "scene_phrases": scene_phrases}
     if approach is not None:
         record["approach"] = round(approach, 3)
+    if table is not None:
+        record["table_color"] = table
     return obs.rgb, masks, record
 
 

@@ -107,7 +107,8 @@ class SimWorld:
         self._proj = projection_matrix(self.camera)
         self._rays: tuple[np.ndarray, np.ndarray] | None = None
         # Lit colour of the table top (TinyRenderer's ambient + diffuse for an upward face).
-        self._table_rgb = np.clip(np.array(self.config.table_rgba[:3]) * 255 * 0.92, 0, 255).astype(np.uint8)
+        self._table_rgb = np.zeros(3, np.uint8)
+        self.set_table_color(None)
 
     # --- lifecycle ------------------------------------------------------------------------------
 
@@ -121,6 +122,16 @@ class SimWorld:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+    def set_table_color(self, rgb: Sequence[float] | None = None) -> None:
+        """Paint the table top ``rgb`` (3 floats in [0, 1]; None: the configured colour), e.g. to vary the
+        background of rendered training data. Takes effect from the next observation."""
+        rgba = list(self.config.table_rgba) if rgb is None else [*map(float, rgb), 1.0]
+        if len(rgba) != 4 or not all(0.0 <= c <= 1.0 for c in rgba):
+            raise ValueError(f"table colour must be 3 values in [0, 1], got {rgb}")
+        self._table_rgb = np.clip(np.array(rgba[:3]) * 255 * 0.92, 0, 255).astype(np.uint8)
+        if not self.config.analytic_table:
+            pb.changeVisualShape(self.table, -1, rgbaColor=rgba, physicsClientId=self.client)
 
     def _make_table(self) -> int:
         half = [0.75, 0.8, 0.03]
