@@ -242,7 +242,8 @@ def test_export_of_a_mix_evaluates_each_part_and_repeats_notes(sim_root, tmp_pat
     part_b = DatasetSpec(name="sim", root=str(other))
     mix = DatasetSpec(name="mix", parts=[part_a, part_b, part_b], negative_prob=0.2)
     assert [p for p, _ in evaluation_sets(mix)] == ["", "held_"]  # the repeated part is evaluated once
-    cfg = tiny_config(sim_root, tmp_path / "run", data=mix, max_steps=1, notes=["resumed once with a longer schedule"])
+    cfg = tiny_config(sim_root, tmp_path / "run", data=mix, max_steps=1, notes=["resumed once with a longer schedule"],
+                      known_limits=["misses the red box when it is upside down"])
     res = train(cfg)
     metrics = export_model(res.model, cfg, tmp_path / "export", {"step": res.step})
     assert {"test_miou", "test_held_miou", "val_miou", "val_held_miou"} <= set(metrics)
@@ -252,3 +253,4 @@ def test_export_of_a_mix_evaluates_each_part_and_repeats_notes(sim_root, tmp_pat
     card = (tmp_path / "export" / "MODEL_CARD.md").read_text()
     assert f"- `{other}`: `{held_fp}`" in card
     assert f"`{other}` (x2)" in card and "resumed once with a longer schedule" in card
+    assert "## Known limits\n\n- misses the red box when it is upside down\n" in card

@@ -45,7 +45,7 @@ def test_builtin_folder_is_complete_and_small():
     size = sum(f.stat().st_size for f in BUILTIN.iterdir() if f.is_file())
     assert size <= 50e6
     card = (BUILTIN / "MODEL_CARD.md").read_text()
-    assert "from scratch" in card and "mIoU" in card
+    assert "from scratch" in card and "mIoU" in card and "## Known limits" in card
     from langservo.segmentation import load_model
 
     model = load_model(None)

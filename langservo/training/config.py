@@ -104,6 +104,8 @@ class TrainConfig:
     attention: str = "auto"
     progress: bool = True
     notes: list[str] = field(default_factory=list)  # free text for the model card (e.g. how the run went)
+    # What the model is known to get wrong (found after training, e.g. by the suite): the card's "Known limits".
+    known_limits: list[str] = field(default_factory=list)
     prompts_per_image: int = 1
     # The file this config was read from (set by load_train_config): the model card's "reproduce" line.
     recipe: str | None = None

@@ -192,6 +192,7 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
         "blades, heads, doors, drawers) by the catalogue's phrases; it has never seen a real photograph and is",
         "not a substitute for the paper's model on real images (load real CLIP weights for that, see README).",
         "",
+        *(["## Known limits", "", *[f"- {limit}" for limit in config.known_limits], ""] if config.known_limits else []),
         "## Architecture",
         "",
         f"- input {model.config.image_size} px; vision transformer width {vc.get('hidden_size')}, "
