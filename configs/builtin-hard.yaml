@@ -61,6 +61,6 @@ progress: false
 known_limits:
   - "The fork lying in the plate (suite row rg25) and the spoon's handle in the bowl (rg26) get no pixel. On 21 new rendered views of the fork in the plate the fork's pixels score a logit of +3.1 for \"the plate\" and -11.5 for \"the fork\": the model takes the fork for part of the plate. It finds cutlery against the table's brown only: a white disc painted under a fork on the table takes the fork's IoU from 0.48 to 0.00 (20 views), and painting the plate around a fork in the plate table-brown takes it from 0.00 to 0.77."
   - "Cutlery phrases share one text embedding: \"the fork\", \"the spoon\" and \"the butter knife\" are at cosine 0.99-1.00, \"the handle of the spoon\" and \"the handle of the butter knife\" at 0.996. \"The handle of the butter knife\" (rg31) marks the whole knife (IoU 0.44 with the handle on two suite starts), and the grasp there closes on nothing (all attempts of suite seeds 0 and 2)."
-  - "Fine-tunes measured and not kept (docs/results/RUNS.md): scenes with the cutlery together, a FiLM-conditioned decoder, random table colours. None of them made the fork in the plate get a pixel."
+  - "Fine-tunes measured and not kept (docs/results/RUNS.md): scenes with the cutlery together, a FiLM-conditioned decoder, random table colours, cutlery scenes as 40% of the data at twice the learning rate. None of them made the fork in the plate get a pixel."
 notes:
   - "stage 1 is `langservo train --config configs/builtin.yaml` (its folder was exported before runs recorded the file they were read from)"
