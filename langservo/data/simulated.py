@@ -108,7 +108,7 @@ class DatagenConfig:
         if self.objects is not None:
             from langservo.sim.objects import catalogue
 
-            known_objects = [o.name for o in catalogue().objects]
+            known_objects = catalogue().names
             unknown_objects = [o for o in self.objects if o not in known_objects]
             if unknown_objects or not self.objects:
                 raise ValueError(f"objects must be catalogue object names, got unknown {unknown_objects or 'none'}; "
@@ -148,10 +148,8 @@ def shard_name(k: int) -> str:
 
 
 def _reset_task(world: Any, task: str, rng: np.random.Generator, cfg: DatagenConfig) -> Any:
-    """``world.reset_task`` with the config's distractors. The default settings make the same call as
-    before these settings existed, so that older datasets re-render the same scenes."""
-    if cfg.objects is None and cfg.task_distractors == (0, 2):
-        return world.reset_task(task, rng)
+    """``world.reset_task`` with the config's distractors (the defaults are ``reset_task``'s own, so older
+    datasets re-render the same scenes)."""
     return world.reset_task(task, rng, distractors=cfg.task_distractors, distractor_names=cfg.objects)
 
 
