@@ -19,7 +19,8 @@ import torch
 
 from langservo.segmentation import CLIPU2Net, CLIPU2NetConfig
 from langservo.training.config import load_train_config
-from langservo.training.loop import ReferringForward, attention_context, autocast_context
+from langservo.training.loop import (ReferringForward, attention_context, autocast_context, cpu_has_native_bf16,
+                                     resolve_precision)
 from langservo.training.loss import clipu2net_loss
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -70,7 +71,9 @@ def main() -> int:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     settings = {"default": (CLIPU2NetConfig.random_vit_b16(), 2), "builtin": (builtin_config(), 16)}
-    out: dict[str, float | int | str] = {"threads": args.threads, "steps": args.steps}
+    out: dict[str, float | int | str] = {"threads": args.threads, "steps": args.steps,
+                                         "cpu_native_bf16": cpu_has_native_bf16(),
+                                         "auto_precision": resolve_precision("auto", torch.device("cpu"))}
     for name, (cfg, batch) in settings.items():
         for precision in ("fp32", "bf16"):
             out[f"{name}_{precision}_img_s"] = round(images_per_s(cfg, batch, precision, args.steps), 3)
@@ -80,8 +83,9 @@ def main() -> int:
     p = args.prompts_per_image
     cfg, batch = settings["builtin"]
     out["builtin_prompts_per_image"] = p
-    out["builtin_shared_bf16_tasks_s"] = round(images_per_s(cfg, batch // p or 1, "bf16", args.steps, p), 3)
-    out["builtin_shared_speedup"] = round(out["builtin_shared_bf16_tasks_s"] / out["builtin_bf16_img_s"], 3)
+    prec = str(out["auto_precision"])  # the precision training would use here
+    out["builtin_shared_tasks_s"] = round(images_per_s(cfg, batch // p or 1, prec, args.steps, p), 3)
+    out["builtin_shared_speedup"] = round(out["builtin_shared_tasks_s"] / out[f"builtin_{prec}_img_s"], 3)
     if args.json:
         print(json.dumps(out))
     else:
@@ -89,9 +93,10 @@ def main() -> int:
             print(f"{name:8s} {out[f'{name}_image_size']} px, batch {out[f'{name}_batch']}: "
                   f"fp32 {out[f'{name}_fp32_img_s']:.2f} img/s, bf16 {out[f'{name}_bf16_img_s']:.2f} img/s "
                   f"(x{out[f'{name}_bf16_speedup']:.2f})")
-        print(f"builtin, {p} prompts per image, bf16: {out['builtin_shared_bf16_tasks_s']:.2f} tasks/s "
+        print(f"builtin, {p} prompts per image, {prec}: {out['builtin_shared_tasks_s']:.2f} tasks/s "
               f"(x{out['builtin_shared_speedup']:.2f} one image per task)")
         print(f"({args.threads} thread(s), {args.steps} timed steps each; a CPU shared with other jobs varies a lot)")
+        print(f"native bf16 on this CPU: {out['cpu_native_bf16']}; precision 'auto' trains in {out['auto_precision']}")
     return 0
 
 

@@ -46,7 +46,7 @@ lr: 0.0005
 warmup_steps: 60
 min_lr_ratio: 0.02
 weight_decay: 0.01
-precision: bf16
+precision: auto  # bf16 where the CPU has AMX or AVX512-BF16 (how the built-in was trained), else fp32
 torch_threads: 2
 num_workers: 0
 flip_prob: 0.5

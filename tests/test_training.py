@@ -14,7 +14,7 @@ from langservo.cli import main
 from langservo.data.registry import DatasetSpec
 from langservo.data.simulated import SimulatedReferringDataset
 from langservo.training.config import ModelSpec, TrainConfig, load_train_config
-from langservo.training.loop import cosine_lambda, train
+from langservo.training.loop import cosine_lambda, cpu_has_native_bf16, resolve_precision, train
 from langservo.training.loss import LossConfig, clipu2net_loss, dice_loss, focal_loss
 from langservo.training.stream import SampleStream
 
@@ -64,6 +64,18 @@ def test_cosine_schedule():
     assert f(0) == pytest.approx(0.1) and f(9) == pytest.approx(1.0)
     assert f(10) == pytest.approx(1.0) and f(100) == pytest.approx(0.1)
     assert f(55) == pytest.approx(0.55)
+
+
+def test_auto_precision_is_bf16_only_on_cpus_that_multiply_bf16_in_hardware():
+    cpu = torch.device("cpu")
+    avx2_only = {"architecture": "x86_64", "avx2": True, "avx512_bf16": False, "amx_bf16": False}
+    assert resolve_precision("auto", cpu, avx2_only) == "fp32"
+    assert resolve_precision("auto", cpu, {**avx2_only, "amx_bf16": True}) == "bf16"
+    assert resolve_precision("auto", cpu, {**avx2_only, "avx512_bf16": True}) == "bf16"
+    assert resolve_precision("auto", cpu, {"architecture": "arm64", "bf16": True}) == "bf16"
+    assert resolve_precision("bf16", cpu, avx2_only) == "bf16"  # asked for explicitly: kept
+    assert resolve_precision("fp32", cpu, {"amx_bf16": True}) == "fp32"
+    assert isinstance(cpu_has_native_bf16(), bool)  # this machine's own answer
 
 
 # --- config -------------------------------------------------------------------------------------------

@@ -82,9 +82,11 @@ def _export_only(config) -> int:
     from pathlib import Path
 
     import safetensors.torch
+    import torch
 
     from langservo.training import checkpoint as ckpt
     from langservo.training.export import export_model
+    from langservo.training.loop import resolve_precision
     from langservo.training.model_factory import build_model
 
     if not config.export_dir:
@@ -102,7 +104,7 @@ def _export_only(config) -> int:
         safetensors.torch.load_model(model, str(copy / "model.safetensors"))
     info = {"step": state["step"], "samples_seen": state["samples_seen"], "elapsed_s": round(state["elapsed_s"], 1),
             "images_per_s": round(state["samples_seen"] / max(state["elapsed_s"], 1e-9), 2), "final_loss": None,
-            "precision": config.precision if config.precision != "auto" else "bf16", "device": "cpu",
+            "precision": resolve_precision(config.precision, torch.device("cpu")), "device": "cpu",
             "hardware": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
             "stopped_early": state["step"] < config.max_steps, "snapshot_of": str(folder)}
     metrics = export_model(model, config, config.export_dir, info, progress=config.progress)

@@ -14,6 +14,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any
 
 import torch
@@ -58,13 +59,30 @@ def cosine_lambda(max_steps: int, warmup: int, min_ratio: float):
     return f
 
 
-def resolve_precision(precision: str, device: torch.device) -> str:
-    """'auto' -> bf16 on CPU (AMX), bf16 on CUDA when supported, else fp16."""
+def cpu_has_native_bf16(capabilities: Mapping[str, Any] | None = None) -> bool:
+    """Whether this CPU multiplies bf16 in hardware (x86 AMX-BF16 or AVX512-BF16, Arm BF16).
+
+    Without it oneDNN emulates bf16 and autocast makes training slower, not faster: on a 2-core AMD EPYC
+    with AVX2 only, `bench/train.py` trained the built-in model at 1.12 img/s under bf16 against 8.65 in fp32.
+    ``capabilities``: ``torch.cpu.get_capabilities()`` (the default) or a stand-in for tests."""
+    if capabilities is None:
+        get = getattr(torch.cpu, "get_capabilities", None)
+        if get is not None:
+            capabilities = get()
+        else:  # older torch: its private x86 probes (absent ones count as no)
+            probe = {k: getattr(torch.cpu, f"_is_{k}_supported", lambda: False) for k in ("amx_tile", "avx512_bf16")}
+            capabilities = {"amx_bf16": probe["amx_tile"](), "avx512_bf16": probe["avx512_bf16"]()}
+    return any(bool(capabilities.get(k, False)) for k in ("amx_bf16", "avx512_bf16", "bf16", "sve_bf16"))
+
+
+def resolve_precision(precision: str, device: torch.device, capabilities: Mapping[str, Any] | None = None) -> str:
+    """'auto' -> bf16 on a CPU with native bf16 (see `cpu_has_native_bf16`), else fp32; on CUDA bf16 when
+    supported, else fp16. Other values are returned as given."""
     if precision != "auto":
         return precision
     if device.type == "cuda":
         return "bf16" if torch.cuda.is_bf16_supported() else "fp16"
-    return "bf16"
+    return "bf16" if cpu_has_native_bf16(capabilities) else "fp32"
 
 
 def attention_context(choice: str, device: torch.device):
