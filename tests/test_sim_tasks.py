@@ -143,9 +143,17 @@ def test_pull_open_drawer_success_and_failure():
         ok, reason = scene.check()
         assert not ok and "opened" in reason
         align_gripper(world, scene.target, scene.target_part.name, across_long_axis=True)
-        scene.pull()
+        r = scene.pull()
         ok, reason = scene.check()
         assert ok, reason
+        assert r.ok and "it opened" in r.reason and " cm" in r.reason
+        # failure: a door's handle held for the drawer (the model took one for the other on rolled views)
+        scene = world.reset_task("po03", np.random.default_rng(1), distractors=0)
+        door_handle = next(p.name for p in scene.target.spec.parts if "right" in p.name and "handle" in p.name)
+        align_gripper(world, scene.target, door_handle, across_long_axis=True)
+        r = scene.pull()
+        assert not r.ok and "grasped the right" in r.reason and "joint of the drawer does not move" in r.reason, r.reason
+        assert not scene.check()[0]
 
 
 def test_pour_check_true_over_plate_false_over_table():

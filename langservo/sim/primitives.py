@@ -204,8 +204,14 @@ def pull(world: "SimWorld", obj: "SceneObject", joint_link: int, pixel: tuple[fl
     """Grasp the handle seen at `pixel`, then pull the door/drawer joint `joint_link` open."""
     robot = world.robot
     g = grasp(world, pixel, lift=0.0, pregrasp=0.06)
-    if robot.holding() is None or robot.holding()[0] != obj.body:
+    held = robot.holding()
+    if held is None or held[0] != obj.body:
         return PrimitiveResult(False, f"pull: handle not grasped ({g.reason})")
+    if not _moves_with(world, obj.body, held[1], joint_link):
+        # E.g. a door's handle held for the drawer: pulling along the drawer would only drag the fingers
+        # over a part that cannot follow.
+        return PrimitiveResult(False, f"pull: grasped {_link_name(world, obj.body, held[1])}, which the "
+                                      f"joint of {_link_name(world, obj.body, joint_link)} does not move")
     info = pb.getJointInfo(obj.body, joint_link, physicsClientId=world.client)
     lower, upper = info[8], info[9]
     parent = info[16]
@@ -232,7 +238,25 @@ def pull(world: "SimWorld", obj: "SceneObject", joint_link: int, pixel: tuple[fl
             break
     robot.open_gripper()
     world.step_time(0.3)
-    return PrimitiveResult(True, "pull: moved the handle along the joint")
+    q1 = pb.getJointState(obj.body, joint_link, physicsClientId=world.client)[0]
+    moved = f"{math.degrees(q1 - q0):.1f} deg" if info[2] == pb.JOINT_REVOLUTE else f"{(q1 - q0) * 100:.1f} cm"
+    return PrimitiveResult(True, f"pull: moved the hand along the joint; it opened {moved}")
+
+
+def _moves_with(world: "SimWorld", body: int, link: int, joint_link: int) -> bool:
+    """Whether `link` of `body` is `joint_link` or hangs below it (moves when that joint moves)."""
+    while link >= 0:
+        if link == joint_link:
+            return True
+        link = pb.getJointInfo(body, link, physicsClientId=world.client)[16]
+    return False
+
+
+def _link_name(world: "SimWorld", body: int, link: int) -> str:
+    """A link's name for messages ("the base" for -1), underscores as spaces."""
+    if link < 0:
+        return "the base"
+    return "the " + pb.getJointInfo(body, link, physicsClientId=world.client)[12].decode().replace("_", " ")
 
 
 def pour(world: "SimWorld", pixel: tuple[float, float] | None = None, tilt: float = math.radians(125),
