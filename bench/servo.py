@@ -62,10 +62,10 @@ def run(model, dtype: str, image_size: int, iters: int, dt: float, seed: int) ->
     from langservo.segmentation import SegmentationPredictor
 
     predictor = SegmentationPredictor(model, dtype=torch.bfloat16 if dtype == "bf16" else None)
-    perception = ModelPerception(predictor)
     world = make_sim_world(image_size, seed)
     try:
         env = SimTaskEnvironment.reset(world, "rg05", seed, view="top")
+        perception = ModelPerception(predictor, image_up=env.image_up)  # as the pipeline sets it up
         robot = world.robot
         specs = [ConstraintSpec("p2p"), ConstraintSpec("par")]
         inter = ObjectGripperInteraction(specs, image_size)

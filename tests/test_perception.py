@@ -3,6 +3,7 @@ import pytest
 
 from langservo.perception import ModelPerception, OraclePerception, TrackingPerception
 from langservo.perception.sides import SideFilterConfig, keep_side, named_side
+from langservo.perception.upright import UprightConfig, quarter_turns, turn_image, unturn_maps
 
 
 def _textured_scene(shift: tuple[int, int] = (0, 0), size: int = 96) -> tuple[np.ndarray, np.ndarray]:
@@ -135,3 +136,58 @@ def test_model_perception_resolves_the_named_side_unless_switched_off():
     assert np.array_equal(maps[1], _two_blobs())  # no side named: the model's map
     raw = ModelPerception(_TwoBlobPredictor(), sides=None).saliency(image, ["the left closet handle"])
     assert np.array_equal(raw[0], _two_blobs())
+
+
+# --- upright frames ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(("up", "k"), [((0.0, -1.0), 0), ((1.0, 0.0), 1), ((0.0, 1.0), 2), ((-1.0, 0.0), 3),
+                                       ((0.8, -0.4), 1), ((0.1, -0.2), 0), (None, 0)])
+def test_quarter_turns_bring_up_nearest_the_top(up, k):
+    assert quarter_turns(up) == k
+
+
+def test_quarter_turn_that_np_rot90_makes_moves_the_up_pixel_to_the_top():
+    image = np.zeros((9, 9, 3), np.uint8)
+    image[4, 8] = 255  # a mark on the right edge: up points right
+    k = quarter_turns((1.0, 0.0))
+    turned = turn_image(image, k)
+    assert turned[0, 4].any() and turned.flags["C_CONTIGUOUS"]
+    maps = turned[None, ..., 0].astype(np.float32)
+    assert np.array_equal(unturn_maps(maps, k)[0], image[..., 0])
+
+
+def test_quarter_turn_hysteresis_keeps_the_current_turn_near_a_diagonal():
+    cfg = UprightConfig(hysteresis_deg=10.0)
+    near_diag = (np.sin(np.radians(50)), -np.cos(np.radians(50)))  # 50 deg clockwise from the top
+    assert quarter_turns(near_diag, cfg, current=0) == 0  # within 45 + 10 of upright: kept
+    assert quarter_turns(near_diag, cfg, current=1) == 1
+    far = (np.sin(np.radians(60)), -np.cos(np.radians(60)))
+    assert quarter_turns(far, cfg, current=0) == 1
+    with pytest.raises(ValueError, match="min_tilt"):
+        UprightConfig(min_tilt=0.0)
+
+
+class _UprightOnlyPredictor:
+    """Marks the top row of whatever it is shown: a model that sees only in upright frames."""
+
+    def __init__(self):
+        self.shapes = []
+
+    def predict(self, image, prompts):
+        self.shapes.append(image.shape)
+        S = np.zeros((len(prompts),) + image.shape[:2], np.float32)
+        S[:, 0, :] = 1.0
+        return S
+
+
+def test_model_perception_segments_the_upright_frame_and_returns_maps_in_the_camera_frame():
+    image = np.zeros((32, 48, 3), np.uint8)
+    up_is_left = lambda: (-1.0, 0.0)  # noqa: E731 - the camera rolled: the world's up is the image's left
+    pred = _UprightOnlyPredictor()
+    maps = ModelPerception(pred, image_up=up_is_left).saliency(image, ["the drawer handle"])
+    assert pred.shapes == [(48, 32, 3)]  # turned a quarter (a non-square frame shows it)
+    assert maps.shape == (1, 32, 48) and maps[0][:, 0].all() and maps[0][:, 1:].sum() == 0  # the left column
+    off = ModelPerception(_UprightOnlyPredictor(), image_up=up_is_left, upright=None).saliency(image, ["x"])
+    assert off[0][0].all() and off[0][1:].sum() == 0  # switched off: the camera's own top row
+    plain = ModelPerception(_UprightOnlyPredictor()).saliency(image, ["x"])  # no image_up: as given
+    assert np.array_equal(plain, off)

@@ -314,3 +314,28 @@ def test_oracle_run_reaches_success_per_context(task_id, seed):
     finally:
         world.close()
     assert result.success, (result.reason, [s.to_dict()["servo"] and s.iterations for s in result.stages])
+
+
+def test_sim_image_up_turns_the_rolled_drawer_view_upright():
+    """The drawer row's start pose rolls the camera a quarter turn (the fingers close across the horizontal
+    handle); the environment's image_up says so, and turned by it the drawer handle lies horizontal."""
+    pytest.importorskip("pybullet")
+    from langservo.perception.upright import quarter_turns, turn_image
+    from langservo.pipeline.environment import SimTaskEnvironment, make_sim_world
+
+    world = make_sim_world(96)
+    try:
+        env = SimTaskEnvironment.reset(world, "po03", 3788406601, view="front")  # seed 0's first attempt
+        up = env.image_up()
+        env.camera_image()
+        handle = env.mask("the drawer handle")
+        k = quarter_turns(up)
+        assert np.hypot(*up) > 0.5 and k in (1, 3)
+        vs, us = np.nonzero(turn_image(handle[..., None], k)[..., 0])
+        assert np.ptp(us) > 2 * np.ptp(vs)  # wider than tall once upright
+        vs, us = np.nonzero(handle)
+        assert np.ptp(vs) > 2 * np.ptp(us)  # as the camera sees it: upright bar
+        env = SimTaskEnvironment.reset(world, "rg01", 0, view="top")
+        assert quarter_turns(env.image_up()) == 0  # looking down: no up to turn to
+    finally:
+        world.close()

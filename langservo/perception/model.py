@@ -10,6 +10,7 @@ import numpy as np
 
 from langservo.perception.base import check_prompts
 from langservo.perception.sides import SideFilterConfig, keep_side, named_side
+from langservo.perception.upright import ImageUp, UprightConfig, quarter_turns, turn_image, unturn_maps
 
 
 @dataclass
@@ -18,21 +19,31 @@ class ModelPerception:
 
     sides: for a phrase that names the left or the right one, keep only that side's region when the map
     splits into several (`langservo.perception.sides`); None = the model's maps as they are.
+    image_up: the world's up direction in the camera image, () -> (u, v) or None (a `TaskEnvironment`'s
+    optional ``image_up``); with ``upright`` set, each frame is turned by the quarter turns that bring it
+    nearest the right way up before the model sees it, and the maps are turned back
+    (`langservo.perception.upright`). None (either): frames as the camera gives them.
     """
 
     predictor: Any  # langservo.segmentation.SegmentationPredictor; typed loosely to keep torch out of imports
     sides: SideFilterConfig | None = field(default_factory=SideFilterConfig)
+    image_up: ImageUp | None = None
+    upright: UprightConfig | None = field(default_factory=UprightConfig)
     name: str = field(default="model", init=False)
+    _turns: int = field(default=0, init=False, repr=False)  # the quarter turn in use (kept with hysteresis)
 
     def reset(self) -> None:  # the predictor's text cache is valid across scenes
-        return None
+        self._turns = 0
 
     def saliency(self, image: np.ndarray, prompts: Sequence[str]) -> np.ndarray:
         prompts = check_prompts(prompts)
-        maps = np.asarray(self.predictor.predict(image, prompts), dtype=np.float32)
-        if self.sides is not None:
-            for k, phrase in enumerate(prompts):
+        if self.upright is not None and self.image_up is not None:
+            self._turns = quarter_turns(self.image_up(), self.upright, self._turns)
+        k = self._turns if self.upright is not None else 0
+        maps = np.asarray(self.predictor.predict(turn_image(image, k), prompts), dtype=np.float32)
+        if self.sides is not None:  # in the upright frame: "left" is the left of a person facing the scene
+            for i, phrase in enumerate(prompts):
                 side = named_side(phrase)
                 if side is not None:
-                    maps[k] = keep_side(maps[k], side, self.sides)
-        return maps
+                    maps[i] = keep_side(maps[i], side, self.sides)
+        return unturn_maps(maps, k)

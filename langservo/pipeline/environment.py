@@ -50,6 +50,11 @@ class TaskEnvironment(Protocol):
     (static in an eye-in-hand view; a real arm can use a calibration image). The runner then counts
     target pixels hidden behind the fingers inside the target's outline as target (see
     `runner.fill_occluded`).
+
+    Optional: `image_up() -> (u, v) | None`, the world's up direction projected into the current camera
+    image (u right, v down; its length is the sine of the optical axis' angle from the vertical), from the
+    arm's joint angles and the camera's mounting rotation. Model perception then turns each frame the right
+    way up by quarter turns before segmenting it (`langservo.perception.upright`).
     """
 
     @property
@@ -170,6 +175,12 @@ class SimTaskEnvironment:
 
     def describe(self) -> dict[str, Any]:
         return dict(self._start)
+
+    def image_up(self) -> tuple[float, float]:
+        """The world's +z in image coordinates (u right, v down) from the camera's pose: the robot's
+        kinematics, not an object pose."""
+        R = self.world.robot.camera_pose().R  # camera (OpenCV axes) in the world: row 2 = world z in camera axes
+        return float(R[2, 0]), float(R[2, 1])
 
     def self_mask(self) -> np.ndarray:
         """(H, W) bool pixels of the arm itself (fingers, hand) in the last frame: the robot's

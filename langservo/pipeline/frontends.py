@@ -114,7 +114,8 @@ class PerceptionFactory:
         """Perception for one attempt in `env` (oracle/classical need `env.mask(phrase)`)."""
         if self.mode == "model":
             self.prepare()
-            return ModelPerception(self.predictor)
+            # The environment's optional image_up() lets the model see frames the right way up.
+            return ModelPerception(self.predictor, image_up=getattr(env, "image_up", None))
         mask = getattr(env, "mask", None)
         if mask is None:
             raise PerceptionSetupError(
