@@ -63,6 +63,7 @@ def test_suite_resumes_without_redoing_finished_attempts(tmp_path):
     assert set(summary["average_success"]) == {"oracle"}
     suite = json.loads((tmp_path / "suite.json").read_text())
     assert set(suite["modes"]["oracle"]["tasks"]) == {"rg01", "po03"}
+    assert isinstance(suite["meta"]["cpu"], str) and suite["meta"]["cpu"]  # outcomes depend on the CPU too
     # a third run has nothing left to do
     assert run_suite(config, log=lines.append)["targets_run"] == {"oracle": 2} and len(lines) == 2
 

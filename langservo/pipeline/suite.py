@@ -293,4 +293,19 @@ def _meta(config: SuiteConfig) -> dict[str, Any]:
     return {"image_size": config.image_size, "attempts": config.attempts, "seed": config.seed,
             "planner": config.planner, "model_dir": config.model_dir, "dtype": config.dtype,
             "threads": config.threads,
-            "commit": commit, "numpy": np.__version__}
+            "commit": commit, "numpy": np.__version__, "cpu": cpu_name()}
+
+
+def cpu_name() -> str:
+    """The CPU's model name (Linux: /proc/cpuinfo), else what `platform` knows. Recorded with each run: the
+    same commit and seed gave other outcomes on another CPU (float rounding differs, and physics and the
+    servo loop amplify it)."""
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
