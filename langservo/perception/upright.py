@@ -11,8 +11,8 @@ The arm knows which way is up in its camera image from its joint angles and the 
 calibration of intrinsics or hand-eye translation is needed: only the rough mount rotation). An
 environment that knows it offers ``image_up() -> (u, v)``: the world's up direction projected into the
 image (u to the right, v down; length = sine of the angle between the optical axis and the vertical).
-Turning by quarter turns only loses nothing: the maps are turned back exactly. Cameras looking almost
-straight down (short ``image_up``) are left as they are: there is no up in a top view.
+Whole quarter turns lose nothing: no pixel is resampled, and the maps are turned back exactly. Cameras
+looking almost straight down (short ``image_up``) are left as they are: there is no up in a top view.
 """
 
 from __future__ import annotations
