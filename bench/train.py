@@ -19,8 +19,8 @@ import torch
 
 from langservo.segmentation import CLIPU2Net, CLIPU2NetConfig
 from langservo.training.config import load_train_config
-from langservo.training.loop import (ReferringForward, attention_context, autocast_context, cpu_has_native_bf16,
-                                     resolve_precision)
+from langservo.hardware import cpu_has_native_bf16
+from langservo.training.loop import ReferringForward, attention_context, autocast_context, resolve_precision
 from langservo.training.loss import clipu2net_loss
 
 ROOT = Path(__file__).resolve().parent.parent

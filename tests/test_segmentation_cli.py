@@ -42,6 +42,17 @@ def test_segment_writes_masks_and_overlay(checkpoint: Path, tmp_path: Path, caps
     assert "scene_overlay.png" in capsys.readouterr().out
 
 
+def test_segment_auto_precision_is_bf16_only_where_it_is_fast(monkeypatch: pytest.MonkeyPatch) -> None:
+    import langservo.hardware as hw
+    from langservo.segmentation.commands import inference_precision
+
+    assert inference_precision("fp32", "cpu") == "fp32" and inference_precision("bf16", "cpu") == "bf16"
+    monkeypatch.setattr(hw, "cpu_has_native_bf16", lambda capabilities=None: False)
+    assert inference_precision("auto", "cpu") == "fp32"
+    monkeypatch.setattr(hw, "cpu_has_native_bf16", lambda capabilities=None: True)
+    assert inference_precision("auto", "cpu") == "bf16"
+
+
 def test_segment_bad_input_is_a_clear_error(checkpoint: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     rc = main(["segment", str(tmp_path / "missing.png"), "--prompt", "x", "--model", str(checkpoint)])
     assert rc == 2 and "does not exist" in capsys.readouterr().err

@@ -14,7 +14,8 @@ from langservo.cli import main
 from langservo.data.registry import DatasetSpec
 from langservo.data.simulated import SimulatedReferringDataset
 from langservo.training.config import ModelSpec, TrainConfig, load_train_config
-from langservo.training.loop import cosine_lambda, cpu_has_native_bf16, resolve_precision, train
+from langservo.hardware import cpu_has_native_bf16
+from langservo.training.loop import cosine_lambda, resolve_precision, train
 from langservo.training.loss import LossConfig, clipu2net_loss, dice_loss, focal_loss
 from langservo.training.stream import SampleStream
 

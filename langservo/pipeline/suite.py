@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from langservo.hardware import cpu_name
 from langservo.pipeline.environment import SimTaskEnvironment, environment_facts, make_sim_world
 from langservo.pipeline.frontends import PERCEPTION_MODES, PerceptionFactory
 from langservo.pipeline.report import write_report
@@ -295,17 +296,3 @@ def _meta(config: SuiteConfig) -> dict[str, Any]:
             "threads": config.threads,
             "commit": commit, "numpy": np.__version__, "cpu": cpu_name()}
 
-
-def cpu_name() -> str:
-    """The CPU's model name (Linux: /proc/cpuinfo), else what `platform` knows. Recorded with each run: the
-    same commit and seed gave other outcomes on another CPU (float rounding differs, and physics and the
-    servo loop amplify it)."""
-    import platform
-
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown"

@@ -21,6 +21,19 @@ PALETTE: tuple[tuple[int, int, int], ...] = (
 USER_ERRORS = (FileNotFoundError, ValueError, OSError, TypeError)
 
 
+def inference_precision(precision: str, device: str) -> str:
+    """'auto' -> "bf16" where it is fast (a CUDA device with bf16, a CPU with native bf16), else "fp32"."""
+    if precision != "auto":
+        return precision
+    import torch
+
+    from langservo.hardware import cpu_has_native_bf16
+
+    if torch.device(device).type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+    return "bf16" if cpu_has_native_bf16() else "fp32"
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     seg = subparsers.add_parser("segment", help="segment an image for one or more referring prompts")
     seg.add_argument("image", help="image file (PNG/JPEG; grey and RGBA are converted)")
@@ -28,7 +41,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     seg.add_argument("--model", default=None, help="CLIPU2Net checkpoint folder (default: the built-in model)")
     seg.add_argument("--backbone", default=None, help="CLIP id/folder overriding the checkpoint's backbone reference")
     seg.add_argument("--out", default=None, help="output folder (default: ./<image name>_segments)")
-    seg.add_argument("--precision", choices=("bf16", "fp32"), default="bf16", help="bf16 autocast or fp32")
+    seg.add_argument("--precision", choices=("auto", "bf16", "fp32"), default="auto",
+                     help="bf16 autocast or fp32; auto (default): bf16 on a GPU that supports it or a CPU that "
+                          "multiplies bf16 in hardware (AMX, AVX512-BF16), else fp32")
     seg.add_argument("--device", default="cpu")
     seg.set_defaults(func=run_segment)
 
@@ -83,7 +98,7 @@ def run_segment(args: argparse.Namespace) -> int:
         prompts = check_prompts(args.prompt)
         rgb = load_rgb(args.image)
         model = load_model(args.model, device=args.device, backbone=args.backbone)
-        dtype = torch.bfloat16 if args.precision == "bf16" else None
+        dtype = torch.bfloat16 if inference_precision(args.precision, args.device) == "bf16" else None
         maps = SegmentationPredictor(model, device=args.device, dtype=dtype).predict(rgb, prompts)
     except USER_ERRORS as exc:
         print(f"langservo segment: error: {exc}", file=sys.stderr)

@@ -22,6 +22,7 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset
 
 from langservo.data.base import ReferringDataset
+from langservo.hardware import cpu_has_native_bf16
 from langservo.data.registry import build_dataset
 from langservo.data.transforms import ReferringTransform, TransformConfig, collate, collate_groups
 from langservo.training import checkpoint as ckpt
@@ -57,22 +58,6 @@ def cosine_lambda(max_steps: int, warmup: int, min_ratio: float):
         return min_ratio + (1 - min_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
 
     return f
-
-
-def cpu_has_native_bf16(capabilities: Mapping[str, Any] | None = None) -> bool:
-    """Whether this CPU multiplies bf16 in hardware (x86 AMX-BF16 or AVX512-BF16, Arm BF16).
-
-    Without it oneDNN emulates bf16 and autocast makes training slower, not faster: on a 2-core AMD EPYC
-    with AVX2 only, `bench/train.py` trained the built-in model at 1.12 img/s under bf16 against 8.65 in fp32.
-    ``capabilities``: ``torch.cpu.get_capabilities()`` (the default) or a stand-in for tests."""
-    if capabilities is None:
-        get = getattr(torch.cpu, "get_capabilities", None)
-        if get is not None:
-            capabilities = get()
-        else:  # older torch: its private x86 probes (absent ones count as no)
-            probe = {k: getattr(torch.cpu, f"_is_{k}_supported", lambda: False) for k in ("amx_tile", "avx512_bf16")}
-            capabilities = {"amx_bf16": probe["amx_tile"](), "avx512_bf16": probe["avx512_bf16"]()}
-    return any(bool(capabilities.get(k, False)) for k in ("amx_bf16", "avx512_bf16", "bf16", "sve_bf16"))
 
 
 def resolve_precision(precision: str, device: torch.device, capabilities: Mapping[str, Any] | None = None) -> str:
