@@ -22,9 +22,9 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset
 
 from langservo.data.base import ReferringDataset
-from langservo.hardware import cpu_has_native_bf16
 from langservo.data.registry import build_dataset
 from langservo.data.transforms import ReferringTransform, TransformConfig, collate, collate_groups
+from langservo.hardware import cpu_has_native_bf16
 from langservo.training import checkpoint as ckpt
 from langservo.training.config import TrainConfig
 from langservo.training.distributed import DistContext, all_reduce_mean, barrier, init_distributed, shutdown
