@@ -28,6 +28,16 @@ def cpu_has_native_bf16(capabilities: Mapping[str, Any] | None = None) -> bool:
     return any(bool(capabilities.get(k, False)) for k in ("amx_bf16", "avx512_bf16", "bf16", "sve_bf16"))
 
 
+def bf16_is_fast(device: Any, capabilities: Mapping[str, Any] | None = None) -> bool:
+    """Whether bf16 autocast pays on ``device`` (a torch.device or its name): a CUDA device that supports
+    bf16, or a CPU with native bf16 (`cpu_has_native_bf16`; ``capabilities`` as there)."""
+    import torch
+
+    if torch.device(device).type == "cuda":
+        return bool(torch.cuda.is_bf16_supported())
+    return cpu_has_native_bf16(capabilities)
+
+
 def cpu_name() -> str:
     """The CPU's model name (Linux: /proc/cpuinfo), else what `platform` knows. Recorded with each suite run:
     the same commit and seed gave other outcomes on another CPU (float rounding differs, and physics and the

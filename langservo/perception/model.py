@@ -39,7 +39,7 @@ class ModelPerception:
         prompts = check_prompts(prompts)
         if self.upright is not None and self.image_up is not None:
             self._turns = quarter_turns(self.image_up(), self.upright, self._turns)
-        k = self._turns if self.upright is not None else 0
+        k = self._turns  # stays 0 without upright or image_up
         maps = np.asarray(self.predictor.predict(turn_image(image, k), prompts), dtype=np.float32)
         if self.sides is not None:  # in the upright frame: "left" is the left of a person facing the scene
             for i, phrase in enumerate(prompts):

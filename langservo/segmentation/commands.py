@@ -25,13 +25,9 @@ def inference_precision(precision: str, device: str) -> str:
     """'auto' -> "bf16" where it is fast (a CUDA device with bf16, a CPU with native bf16), else "fp32"."""
     if precision != "auto":
         return precision
-    import torch
+    from langservo.hardware import bf16_is_fast
 
-    from langservo.hardware import cpu_has_native_bf16
-
-    if torch.device(device).type == "cuda":
-        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
-    return "bf16" if cpu_has_native_bf16() else "fp32"
+    return "bf16" if bf16_is_fast(device) else "fp32"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

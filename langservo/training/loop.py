@@ -24,7 +24,7 @@ from torch.utils.data import DataLoader, Dataset
 from langservo.data.base import ReferringDataset
 from langservo.data.registry import build_dataset
 from langservo.data.transforms import ReferringTransform, TransformConfig, collate, collate_groups
-from langservo.hardware import cpu_has_native_bf16
+from langservo.hardware import bf16_is_fast
 from langservo.training import checkpoint as ckpt
 from langservo.training.config import TrainConfig
 from langservo.training.distributed import DistContext, all_reduce_mean, barrier, init_distributed, shutdown
@@ -65,9 +65,9 @@ def resolve_precision(precision: str, device: torch.device, capabilities: Mappin
     supported, else fp16. Other values are returned as given."""
     if precision != "auto":
         return precision
-    if device.type == "cuda":
-        return "bf16" if torch.cuda.is_bf16_supported() else "fp16"
-    return "bf16" if cpu_has_native_bf16(capabilities) else "fp32"
+    if bf16_is_fast(device, capabilities):
+        return "bf16"
+    return "fp16" if device.type == "cuda" else "fp32"
 
 
 def attention_context(choice: str, device: torch.device):
