@@ -137,6 +137,31 @@ def test_pick_and_place_success_and_failure():
         assert not ok and "table" in reason
 
 
+def test_place_view_sees_the_container_past_the_object_in_the_hand():
+    # The viewing pose is judged with the object in the hand moved along: checked with the tea bag left
+    # behind where it was grasped, some poses showed the tea cup only past the bag (19 px of 336 x 336).
+    from langservo.sim.tasks import PLACE_VIEW_PIXELS
+
+    with make_world(96) as world:
+        for seed in range(8):
+            rng = np.random.default_rng(500 + seed)
+            scene = world.reset_task("pp07", rng)
+            align_gripper(world, scene.carried)
+            if not scene.grasp().ok:
+                continue
+            hand = world.robot.hand_pose()
+            pos, orn = pb.getBasePositionAndOrientation(scene.carried.body, physicsClientId=world.client)
+            in_hand = hand.inverse().compose(Pose.from_pb(pos, orn))
+            assert scene.view_place_target(rng)
+            assert world.robot.holding() is not None and world.robot.holding()[0] == scene.carried.body
+            hand = world.robot.hand_pose()
+            pos, orn = pb.getBasePositionAndOrientation(scene.carried.body, physicsClientId=world.client)
+            now = hand.inverse().compose(Pose.from_pb(pos, orn))
+            assert np.linalg.norm(now.t - in_hand.t) < 0.01, "the carried object did not move with the hand"
+            visible = int(scene.mask(scene.place_prompt, world.observe()).sum())
+            assert visible >= PLACE_VIEW_PIXELS * 96 * 96, f"seed {seed}: the tea cup shows {visible} px"
+
+
 def test_pull_open_drawer_success_and_failure():
     with make_world(96) as world:
         scene = world.reset_task("po03", np.random.default_rng(1), distractors=0)

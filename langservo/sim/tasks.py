@@ -29,7 +29,6 @@ import pybullet as pb
 from langservo.sim import panda, primitives
 from langservo.sim.objects import ObjectSpec, PartSpec, catalogue
 from langservo.sim.primitives import PrimitiveResult
-from langservo.sim.robot import Pose
 from langservo.sim.views import look_at_object
 from langservo.suite import TaskRow, get_task
 
@@ -38,6 +37,9 @@ if TYPE_CHECKING:
 
 LIFT_SUCCESS = 0.05  # m
 OPEN_FRACTION = 0.6
+# Share of the image the container must cover, past the object in the hand, at the place stage's
+# viewing pose (at 336 px: 1129 px; a mug seen from the usual 20-34 cm covers 1500-3800).
+PLACE_VIEW_PIXELS = 0.01
 POUR_FRACTION = 0.5
 
 # Objects a row needs besides its prompts (the paper's "fork in the plate", "spoon in the bowl").
@@ -104,24 +106,25 @@ class TaskScene:
 
     def view_place_target(self, rng: np.random.Generator) -> bool:
         """Start of the place stage: teleport (holding the object) to a top-down pose that sees
-        the container, as the paper's robot moves to a viewing pose after grasping."""
+        the container past the object in the hand, as the paper's robot moves to a viewing pose
+        after grasping."""
         if self.carried is None:
             raise RuntimeError(f"{self.task.id} has no place stage")
         w = self.world
-        robot = w.robot
-        held = robot.holding()
-        before = robot.hand_pose()
-        ok = look_at_object(w, self.target, "top", rng)
+        held = w.robot.holding()
+        carried: list[int] = []
         if held is not None:
-            # Carry the held object (and its contents) along rigidly, so the teleport does not
-            # yank it through the grasp constraint.
-            moved = robot.hand_pose().compose(before.inverse())
+            # The held object (and its contents) moves with the hand at every sampled pose, so the
+            # pose is judged by what the camera sees past the object in the hand.
             owner = next((o for o in w.objects if o.body == held[0]), None)
-            for body in [held[0]] + (owner.particles if owner else []):
-                pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=w.client)
-                new = moved.compose(Pose.from_pb(pos, orn))
-                pb.resetBasePositionAndOrientation(body, new.t.tolist(), new.quat, physicsClientId=w.client)
-                pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=w.client)
+            carried = [held[0]] + (owner.particles if owner else [])
+        # A view where the container is well in sight first (PLACE_VIEW_PIXELS of the image past the
+        # object in the hand); failing that, any view that sees it at all.
+        cam = w.camera
+        ok = (look_at_object(w, self.target, "top", rng, carried=carried,
+                             min_pixels=int(PLACE_VIEW_PIXELS * cam.width * cam.height))
+              or look_at_object(w, self.target, "top", rng, carried=carried))
+        if carried:
             w.step_time(0.2)
         return ok
 

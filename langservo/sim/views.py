@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -47,6 +48,17 @@ def target_point(world: "SimWorld", obj: "SceneObject", link: int = -1) -> np.nd
     """Centre (3,) m of the world AABB of one link of an object (-1 = base link)."""
     lo, hi = pb.getAABB(obj.body, link, physicsClientId=world.client)
     return (np.array(lo) + np.array(hi)) / 2
+
+
+def move_rigidly(world: "SimWorld", bodies: Sequence[int], moved: Pose) -> None:
+    """Teleport `bodies` by the rigid motion `moved` (world frame) and stop them: what a held object
+    does when the hand holding it is teleported (moving the arm alone would yank it through the
+    grasp constraint)."""
+    for body in bodies:
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=world.client)
+        new = moved.compose(Pose.from_pb(pos, orn))
+        pb.resetBasePositionAndOrientation(body, new.t.tolist(), new.quat, physicsClientId=world.client)
+        pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=world.client)
 
 
 def _frame(z: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -97,10 +109,15 @@ def sample_hand_pose(target: np.ndarray, kind: ViewKind, rng: np.random.Generato
 
 def look_at_object(world: "SimWorld", obj: "SceneObject", kind: ViewKind, rng: np.random.Generator,
                    part: str | None = None, sampling: ViewSampling | None = None, roll: float = 0.0,
-                   min_pixels: int | None = None) -> bool:
+                   min_pixels: int | None = None, carried: Sequence[int] = ()) -> bool:
     """Move the arm (teleport) to a random pose of `kind` that sees `obj` (or its `part`).
 
-    Returns False (arm left at the last try) when no sampled pose passed the checks.
+    carried: bodies held in the hand (the grasped object and its contents). They are moved rigidly with
+    the hand at every try, before the visibility render, so a pose where the object in the hand hides
+    `obj` is refused (checked with the object left behind, a place-stage view could show the container
+    behind the carried object only).
+
+    Returns False (arm and carried bodies left at the last try) when no sampled pose passed the checks.
     """
     s = sampling or ViewSampling()
     cam = world.camera
@@ -109,11 +126,16 @@ def look_at_object(world: "SimWorld", obj: "SceneObject", kind: ViewKind, rng: n
     need = min_pixels if min_pixels is not None else max(12, int(0.0015 * cam.width * cam.height))
     robot = world.robot
     grasp_offset = np.asarray(cam.grasp_point, dtype=float)
+    held_at = robot.hand_pose()  # the hand pose the carried bodies are currently attached at
     for _ in range(s.tries):
         g = sample_hand_pose(target, kind, rng, s, roll)
         hand = Pose(g.R, g.t - g.R @ grasp_offset)
         robot.reset_joints(panda.HOME_Q)
         _, dp, dr = robot.solve_ik(hand, iterations=8)
+        if carried:
+            now = robot.hand_pose()
+            move_rigidly(world, carried, now.compose(held_at.inverse()))
+            held_at = now
         if dp > 0.005 or dr > 0.03:
             continue
         camp = robot.camera_pose()
