@@ -162,6 +162,32 @@ def test_place_view_sees_the_container_past_the_object_in_the_hand():
             assert visible >= PLACE_VIEW_PIXELS * 96 * 96, f"seed {seed}: the tea cup shows {visible} px"
 
 
+def _in_hand(world, body: int) -> Pose:
+    pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=world.client)
+    return world.robot.hand_pose().inverse().compose(Pose.from_pb(pos, orn))
+
+
+def test_teleporting_the_arm_keeps_the_grip_on_the_held_object():
+    # The fingers of a grasp stall on the object short of shut; teleporting them to their target (shut)
+    # sank them into it and the contact solver pushed the object out along the fingers: a lemon slid
+    # 3 cm after a place-stage viewing pose and stayed behind when the hand went down to place it.
+    with make_world(96) as world:
+        scene = world.reset_task("pp02", np.random.default_rng(3), distractors=0)
+        align_gripper(world, scene.carried)
+        assert scene.grasp().ok
+        robot = world.robot
+        width, before = robot.finger_width(), _in_hand(world, scene.carried.body)
+        robot.reset_joints(robot.joint_positions())
+        world.step_time(0.3)
+        after = _in_hand(world, scene.carried.body)
+        assert abs(robot.finger_width() - width) < 1e-3
+        assert np.linalg.norm(after.t - before.t) < 0.003, f"the lemon slid {after.t - before.t} m in the hand"
+        rng = np.random.default_rng(4)
+        assert scene.view_place_target(rng)
+        after = _in_hand(world, scene.carried.body)
+        assert np.linalg.norm(after.t - before.t) < 0.01, "the lemon slid in the hand at the viewing pose"
+
+
 def test_pull_open_drawer_success_and_failure():
     with make_world(96) as world:
         scene = world.reset_task("po03", np.random.default_rng(1), distractors=0)

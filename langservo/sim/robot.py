@@ -116,7 +116,7 @@ class SimRobot:
         self.grasp: Grasp | None = None
         self._finger_target = panda.FINGER_OPEN
         self._q_hold = np.array(panda.HOME_Q)
-        self.reset_joints(panda.HOME_Q)
+        self.reset_joints(panda.HOME_Q, fingers=self._finger_target)
 
     # --- protocol -------------------------------------------------------------------------------
 
@@ -214,12 +214,18 @@ class SimRobot:
         return tool.compose(self._hand_tool.inverse())
 
     def reset_joints(self, q: np.ndarray | tuple[float, ...], fingers: float | None = None) -> None:
-        """Teleport the arm (and optionally each finger, m) without physics; resets integration."""
+        """Teleport the arm without physics; resets integration. `fingers` (m, each finger) teleports
+        the fingers there too and makes it their target; without it they stay where they are.
+
+        The fingers of a closed grasp stall on the object, short of their target (0, shut): teleporting
+        them to the target sank them into the held object, and the contact solver then pushed it out
+        along the fingers (3 cm in 0.2 s for a lemon after a place-stage viewing pose, which then
+        stayed behind when the hand went down to place it)."""
         self._set_arm(np.asarray(q, dtype=float))
         if fingers is not None:
             self._finger_target = fingers
-        for j in panda.FINGER_JOINTS:
-            pb.resetJointState(self.body, j, self._finger_target, physicsClientId=self._cid)
+            for j in panda.FINGER_JOINTS:
+                pb.resetJointState(self.body, j, fingers, physicsClientId=self._cid)
         self._hold_fingers()
 
     def solve_ik(self, hand: Pose, iterations: int = 4, restarts: int = 3) -> tuple[np.ndarray, float, float]:
