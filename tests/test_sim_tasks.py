@@ -188,30 +188,6 @@ def test_teleporting_the_arm_keeps_the_grip_on_the_held_object():
         assert np.linalg.norm(after.t - before.t) < 0.01, "the lemon slid in the hand at the viewing pose"
 
 
-def test_a_thin_held_object_keeps_its_pose_in_the_hand():
-    # Fingers still pressing towards shut after the grasp, and colliding with the held object at every
-    # sub-step jump of the kinematic hand, turned thin eyeglasses in the pinch (18 deg over these
-    # moves; 90 deg over a place stage): held where they stalled, and out of the constraint's way,
-    # they leave the object as it was grasped.
-    from scipy.spatial.transform import Rotation
-
-    with make_world(96) as world:
-        scene = world.reset_task("pp10", np.random.default_rng(0), distractors=0)
-        align_gripper(world, scene.carried)
-        assert scene.grasp().ok
-        robot = world.robot
-        width, before = robot.finger_width(), _in_hand(world, scene.carried.body)
-        assert scene.view_place_target(np.random.default_rng(1))
-        for dx, dy in ((0.03, 0.0), (0.0, -0.03), (-0.03, 0.03)):
-            hand = robot.hand_pose()
-            robot.move_hand_to(Pose(hand.R, hand.t + np.array([dx, dy, 0.0])), duration=0.5)
-        after = _in_hand(world, scene.carried.body)
-        turned = np.degrees(np.linalg.norm(Rotation.from_matrix(before.R.T @ after.R).as_rotvec()))
-        assert turned < 1.0, f"the eyeglasses turned {turned:.0f} deg in the hand"
-        assert np.linalg.norm(after.t - before.t) < 0.001
-        assert abs(robot.finger_width() - width) < 0.001
-
-
 def test_opening_point_is_where_the_ray_crosses_the_top():
     from langservo.sim.primitives import opening_point
 

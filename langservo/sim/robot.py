@@ -7,10 +7,7 @@ object, doors and particles move under real physics while the arm follows exactl
 
 Grasping (documented choice): `close_gripper` drives the fingers closed with a force until they
 stall; then a fixed constraint between the hand and one touched object link is created at their
-current relative pose and the fingers are held where they stalled, so the object is held rigidly
-until `open_gripper` (fingers opened first) removes it; while it holds, the fingers do not collide
-with the held link (pressing towards shut, and pushing at every sub-step jump of the kinematic hand,
-they turned thin eyeglasses 90 deg in the pinch over a place stage). The link is
+current relative pose, so the object is held rigidly until `open_gripper` removes it. The link is
 one pinched by both fingers (contact normals within ~78 deg of the closing axis), preferring the
 primitive's target; the target also counts when both fingers touch it at all with the gripper not
 shut, or one finger pinches it while the gripper stalled > 3 mm open. Finger friction alone would
@@ -176,9 +173,8 @@ class SimRobot:
         return self._world.observe().rgb
 
     def open_gripper(self) -> None:
-        """Open the fingers, then let go (the held object leaves fingers that no longer touch it)."""
-        self._drive_fingers(panda.FINGER_OPEN, max_time=0.6)
         self.release()
+        self._drive_fingers(panda.FINGER_OPEN, max_time=0.6)
 
     def close_gripper(self, prefer_body: int | None = None) -> None:
         """Close until the fingers stall; hold what they touch (see the module docstring).
@@ -189,9 +185,6 @@ class SimRobot:
         self._drive_fingers(0.0, max_time=0.8)
         if self.config.hold_with_constraint and self.grasp is None:
             self._attach_contact(prefer_body)
-            if self.grasp is not None:
-                self._finger_target = max(0.0, self.finger_width() / 2)
-                self._hold_fingers()
 
     # --- kinematics -----------------------------------------------------------------------------
 
@@ -380,20 +373,12 @@ class SimRobot:
                                   parentFrameOrientation=rel.quat, childFrameOrientation=[0, 0, 0, 1],
                                   physicsClientId=self._cid)
         pb.changeConstraint(cid, maxForce=300.0, physicsClientId=self._cid)
-        # The constraint holds the link; fingers that also collide with it fight the constraint each
-        # time the kinematic hand jumps a sub-step (a 3 cm move turned thin eyeglasses 20 deg).
-        self._finger_contacts(body, link, enable=False)
         self.grasp = Grasp(body, link, cid)
-
-    def _finger_contacts(self, body: int, link: int, enable: bool) -> None:
-        for finger in (panda.LEFT_FINGER, panda.RIGHT_FINGER):
-            pb.setCollisionFilterPair(self.body, body, finger, link, int(enable), physicsClientId=self._cid)
 
     def release(self) -> None:
         """Remove the grasp constraint (if any) without moving the fingers."""
         if self.grasp is not None:
             pb.removeConstraint(self.grasp.constraint, physicsClientId=self._cid)
-            self._finger_contacts(self.grasp.body, self.grasp.link, enable=True)
             self.grasp = None
 
     def holding(self) -> tuple[int, int] | None:
