@@ -188,40 +188,6 @@ def test_teleporting_the_arm_keeps_the_grip_on_the_held_object():
         assert np.linalg.norm(after.t - before.t) < 0.01, "the lemon slid in the hand at the viewing pose"
 
 
-def test_opening_point_is_where_the_ray_crosses_the_top():
-    from langservo.sim.primitives import opening_point
-
-    cam = np.array([0.0, 0.0, 1.0])
-    np.testing.assert_allclose(opening_point(cam, np.array([0.1, 0.0, 0.0]), 0.5), [0.05, 0.0, 0.5])
-    # a hit at or above the top (a lid, a plate's face) and a ray that does not come down stay as they are
-    np.testing.assert_allclose(opening_point(cam, np.array([0.1, 0.0, 0.6]), 0.5), [0.1, 0.0, 0.6])
-    np.testing.assert_allclose(opening_point(np.array([0.0, 0.0, 0.4]), np.array([0.1, 0.0, 0.3]), 0.5),
-                               [0.1, 0.0, 0.3])
-
-
-def test_place_aims_at_the_bowl_centre_seen_through_its_rim_centre():
-    # From the place-stage viewing pose the ray through the rim centre's pixel meets the bowl's floor
-    # off its centre (the camera looks a little aslant); where it crosses the rim's plane is the centre.
-    from langservo.sim import primitives
-    from langservo.sim.camera import project
-
-    with make_world(336) as world:
-        scene = world.reset_task("pp02", np.random.default_rng(0), distractors=0)
-        align_gripper(world, scene.carried)
-        assert scene.grasp().ok
-        assert scene.view_place_target(np.random.default_rng(1))
-        lo, hi = primitives._aabb(world, scene.target.body)
-        rim_centre = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2]])
-        cam = world.robot.camera_pose()
-        pixel = project((cam.R.T @ (rim_centre - cam.t))[None], world.camera)[0]
-        owner = [scene.carried.body, *scene.carried.particles]
-        hit = primitives.cast_pixel(world, (float(pixel[0]), float(pixel[1])), owner)
-        assert hit is not None and hit.body == scene.target.body and hit.point[2] < hi[2] - 0.02
-        aim = primitives.opening_point(cam.t, hit.point, float(hi[2]))
-        assert np.linalg.norm(aim[:2] - rim_centre[:2]) < 0.002
-        assert np.linalg.norm(hit.point[:2] - rim_centre[:2]) > 0.004  # the floor point: 6 mm off here
-
-
 def test_pull_open_drawer_success_and_failure():
     with make_world(96) as world:
         scene = world.reset_task("po03", np.random.default_rng(1), distractors=0)

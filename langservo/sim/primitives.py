@@ -11,8 +11,7 @@ and the primitive turns that image alignment into a 3-D motion:
   above what it lies on for downward approaches). Go to a pre-grasp 8 cm before it along the approach axis (hand
   orientation unchanged), descend along the approach axis, close, lift 15 cm.
 - `place`: cast the ray through the aligned pixel past the carried object onto the container, move
-  the carried object over the point where that ray crosses the container's top (its opening, see
-  `opening_point`), lower it, open, retract.
+  the carried object over that point above the container's rim, lower it, open, retract.
 - `pull`: grasp the handle, then move the hand rigidly with the joint: along the drawer's sliding
   axis, or around the door's hinge axis.
 - `pour`: move the bottle's mouth over the plate point, tilt the bottle about the fingers' axis.
@@ -172,21 +171,6 @@ def _held_and_below(world: "SimWorld", pixel: tuple[float, float] | None, verb: 
     return held, hit
 
 
-def opening_point(origin: np.ndarray, hit: np.ndarray, top: float) -> np.ndarray:
-    """Where the ray from the camera at `origin` (3,) through the surface point `hit` (3,) crosses
-    the horizontal plane z = `top` (m): a container's opening, for a hit on its floor.
-
-    A container seen from above is segmented by its rim's outline and what shows inside it, so the
-    aligned centroid stands for the rim's centre; the ray through it meets the floor off that centre
-    by the container's depth times the ray's slope (lemon to bowl, seed 0: the floor point 3.2 cm from
-    the bowl's centre, the rim-plane point 1.1 cm). Returns `hit` when the ray does not come down
-    through the plane (a hit at or above the top, or a ray that is not downward)."""
-    d = np.asarray(hit, dtype=float) - np.asarray(origin, dtype=float)
-    if hit[2] >= top or d[2] >= -1e-9 or origin[2] <= top:
-        return np.asarray(hit, dtype=float)
-    return np.asarray(origin, dtype=float) + d * (top - origin[2]) / d[2]
-
-
 def place(world: "SimWorld", pixel: tuple[float, float] | None = None, clearance: float = 0.01) -> PrimitiveResult:
     """Carry the held object over the container seen through `pixel`, lower it, open, retract."""
     robot = world.robot
@@ -198,9 +182,8 @@ def place(world: "SimWorld", pixel: tuple[float, float] | None = None, clearance
     o_lo, o_hi = _aabb(world, held[0])
     centre = (o_lo + o_hi) / 2
     safe = max(c_hi[2], o_lo[2]) + clearance + 0.02
-    aim = opening_point(robot.camera_pose().t, hit.point, float(c_hi[2]))
     hand = robot.hand_pose()
-    shift = np.array([aim[0] - centre[0], aim[1] - centre[1], safe - o_lo[2]])
+    shift = np.array([hit.point[0] - centre[0], hit.point[1] - centre[1], safe - o_lo[2]])
     robot.move_hand_to(Pose(hand.R, hand.t + np.array([0, 0, shift[2]])), duration=0.4)
     hand = robot.hand_pose()
     robot.move_hand_to(Pose(hand.R, hand.t + np.array([shift[0], shift[1], 0])), duration=0.6)
