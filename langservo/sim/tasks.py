@@ -41,6 +41,9 @@ OPEN_FRACTION = 0.6
 # viewing pose (at 336 px: 1129 px; a mug seen from the usual 20-34 cm covers 1500-3800).
 PLACE_VIEW_PIXELS = 0.01
 POUR_FRACTION = 0.5
+# How far past the bottle's top the pour row's (top-down) grasp reaches (m; other rows 3.5 cm): held
+# deeper, the palm sat 1 cm over the open mouth and the tilted bottle's pepper jammed against it.
+POUR_GRASP_DEPTH = 0.012
 
 # Objects a row needs besides its prompts (the paper's "fork in the plate", "spoon in the bowl").
 SUPPORTS = {"rg25": "plate", "rg26": "bowl"}
@@ -98,7 +101,10 @@ class TaskScene:
 
     def grasp(self, pixel: tuple[float, float] | None = None) -> PrimitiveResult:
         """Descend, close, lift (after the grasp-stage servo). For pull-open rows use `pull`."""
-        r = primitives.grasp(self.world, pixel)
+        if self.task.context == "grasp-and-pour":
+            r = primitives.grasp(self.world, pixel, depth=POUR_GRASP_DEPTH)
+        else:
+            r = primitives.grasp(self.world, pixel)
         self.log.append(r.reason)
         if r.ok and self.task.prompt_carried:
             self.stage = "place"
