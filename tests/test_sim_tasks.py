@@ -115,6 +115,26 @@ def test_reach_and_grasp_success_and_failure():
         assert not ok and "not held" in reason
 
 
+@pytest.mark.parametrize("tid", ["rg28", "rg29"])
+def test_a_named_part_must_be_what_is_held(tid):
+    # "grasp the handle of the claw hammer" is not done by lifting the hammer by its head.
+    with make_world(96) as world:
+        scene = world.reset_task(tid, np.random.default_rng(0), view="top", distractors=0)
+        handle = scene.target_part
+        assert handle is not None and "handle" in handle.name
+        head = next(p for p in scene.target.spec.parts if p.name != handle.name)
+        align_gripper(world, scene.target, head.name, across_long_axis=True)
+        assert scene.grasp().ok
+        assert world.robot.holding() == (scene.target.body, scene.target.link_index(head))
+        ok, reason = scene.check()
+        assert not ok and f"held by the {head.name}, not the {handle.name}" in reason, reason
+        scene = world.reset_task(tid, np.random.default_rng(0), view="top", distractors=0)
+        align_gripper(world, scene.target, handle.name, across_long_axis=True)
+        assert scene.grasp().ok
+        ok, reason = scene.check()
+        assert ok, reason
+
+
 def test_pick_and_place_success_and_failure():
     with make_world(96) as world:
         scene = world.reset_task("pp02", np.random.default_rng(0), view="top", distractors=0)

@@ -191,6 +191,10 @@ class TaskScene:
             lifted = lo - self.initial_bottom
             if held is None or held[0] != obj.body:
                 return False, f"target not held (lifted {lifted * 100:.1f} cm)"
+            if self.target_part is not None and held[1] != obj.link_index(self.target_part):
+                # "the handle of the butter knife" held by its blade is not the task done.
+                return False, (f"held by the {_link_label(obj, held[1])}, not the {self.target_part.name} "
+                               f"(lifted {lifted * 100:.1f} cm)")
             if lifted < LIFT_SUCCESS:
                 return False, f"target held but lifted only {lifted * 100:.1f} cm (< {LIFT_SUCCESS * 100:.0f} cm)"
             return True, f"target held and lifted {lifted * 100:.1f} cm"
@@ -218,6 +222,14 @@ class TaskScene:
 
     def reason(self) -> str:
         return self.check()[1]
+
+
+def _link_label(obj: "SceneObject", link: int) -> str:
+    """The part name of `link` of `obj` ("the rest of it" for a link that is no named part)."""
+    for part in obj.spec.parts:
+        if obj.link_index(part) == link:
+            return part.name
+    return f"rest of the {obj.name}"
 
 
 def _lowest(world: "SimWorld", body: int) -> float:
