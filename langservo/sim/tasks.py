@@ -7,8 +7,8 @@ unambiguous), and moves the arm to a random start pose that sees the target top-
 frontally.
 
 Success (checked by `TaskScene.success()`, explained by `TaskScene.reason()`):
-- reach-and-grasp: the gripper holds the target and its lowest point is >= 5 cm above where it
-  started.
+- reach-and-grasp: the gripper holds the target (by the named part, for "the handle of ...") and
+  its lowest point is >= 5 cm above where it started.
 - pick-and-place: the carried object is released, touches the container and not the table, and
   its centre is inside the container's footprint (and above the container's bottom).
 - pull-open: the door or drawer joint is opened by >= 60% of its range (doors: 0..90 deg, so
@@ -225,7 +225,7 @@ class TaskScene:
 
 
 def _link_label(obj: "SceneObject", link: int) -> str:
-    """The part name of `link` of `obj` ("the rest of it" for a link that is no named part)."""
+    """The part name of `link` of `obj` ("rest of the <object>" for a link that is no named part)."""
     for part in obj.spec.parts:
         if obj.link_index(part) == link:
             return part.name
