@@ -157,6 +157,11 @@ def test_pick_and_place_success_and_failure():
         assert not ok and "table" in reason
 
 
+def _in_hand(world, body: int) -> Pose:
+    pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=world.client)
+    return world.robot.hand_pose().inverse().compose(Pose.from_pb(pos, orn))
+
+
 def test_place_view_sees_the_container_past_the_object_in_the_hand():
     # The viewing pose is judged with the object in the hand moved along: checked with the tea bag left
     # behind where it was grasped, some poses showed the tea cup only past the bag (19 px of 336 x 336).
@@ -169,22 +174,13 @@ def test_place_view_sees_the_container_past_the_object_in_the_hand():
             align_gripper(world, scene.carried)
             if not scene.grasp().ok:
                 continue
-            hand = world.robot.hand_pose()
-            pos, orn = pb.getBasePositionAndOrientation(scene.carried.body, physicsClientId=world.client)
-            in_hand = hand.inverse().compose(Pose.from_pb(pos, orn))
+            in_hand = _in_hand(world, scene.carried.body)
             assert scene.view_place_target(rng)
             assert world.robot.holding() is not None and world.robot.holding()[0] == scene.carried.body
-            hand = world.robot.hand_pose()
-            pos, orn = pb.getBasePositionAndOrientation(scene.carried.body, physicsClientId=world.client)
-            now = hand.inverse().compose(Pose.from_pb(pos, orn))
+            now = _in_hand(world, scene.carried.body)
             assert np.linalg.norm(now.t - in_hand.t) < 0.01, "the carried object did not move with the hand"
             visible = int(scene.mask(scene.place_prompt, world.observe()).sum())
             assert visible >= PLACE_VIEW_PIXELS * 96 * 96, f"seed {seed}: the tea cup shows {visible} px"
-
-
-def _in_hand(world, body: int) -> Pose:
-    pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=world.client)
-    return world.robot.hand_pose().inverse().compose(Pose.from_pb(pos, orn))
 
 
 def test_teleporting_the_arm_keeps_the_grip_on_the_held_object():
