@@ -9,7 +9,7 @@ import pybullet as pb
 import pytest
 
 from langservo.robot import Robot
-from langservo.sim import SimConfig, SimRobotConfig, SimWorld
+from langservo.sim import SimConfig, SimRobotConfig, SimWorld, panda, primitives
 from langservo.sim.robot import Pose
 from langservo.sim.scripted import align_carried, align_gripper
 from langservo.suite import load_tasks
@@ -221,6 +221,40 @@ def test_pull_open_drawer_success_and_failure():
         r = scene.pull()
         assert not r.ok and "grasped the right" in r.reason and "joint of the drawer does not move" in r.reason, r.reason
         assert not scene.check()[0]
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_pull_opens_a_door_past_the_wrists_limit(seed):
+    """From these aligned start poses a hand turning rigidly with the right closet door ran joint 5
+    into its limit after ~24 deg (25-27% of the range); with the handle turning in the pinch the
+    door opens past the 60% the check asks."""
+    with make_world(96) as world:
+        scene = world.reset_task("po02", np.random.default_rng(seed), distractors=0)
+        align_gripper(world, scene.target, scene.target_part.name, across_long_axis=True)
+        r = scene.pull()
+        ok, reason = scene.check()
+        assert r.ok and ok, reason
+        assert world.robot.holding() is None  # let go of the handle at the end
+
+
+def test_pivot_grasp_holds_the_handle_at_the_gripper_point():
+    with make_world(64) as world:
+        scene = world.reset_task("po02", np.random.default_rng(1), distractors=0)
+        robot = world.robot
+        assert not robot.pivot_grasp()  # nothing held
+        align_gripper(world, scene.target, scene.target_part.name, across_long_axis=True)
+        assert primitives.grasp(world, None, lift=0.0).ok
+        held = robot.holding()
+        assert held is not None and held[0] == scene.target.body
+        assert robot.pivot_grasp() and robot.holding() == held
+        info = pb.getConstraintInfo(robot.grasp.constraint, physicsClientId=world.client)
+        assert info[4] == pb.JOINT_POINT2POINT
+        # Both pivot frames name the gripper point: the one on the hand and the one on the handle.
+        grip = robot.tool_pose().t
+        for body, link, pivot in ((robot.body, panda.HAND_LINK, info[6]), (held[0], held[1], info[7])):
+            st = pb.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=world.client)
+            com = Pose.from_pb(st[0], st[1])
+            assert np.linalg.norm(com.t + com.R @ np.asarray(pivot) - grip) < 1e-4
 
 
 def test_pour_check_true_over_plate_false_over_table():

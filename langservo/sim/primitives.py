@@ -12,8 +12,10 @@ and the primitive turns that image alignment into a 3-D motion:
   orientation unchanged), descend along the approach axis, close, lift 15 cm.
 - `place`: cast the ray through the aligned pixel past the carried object onto the container, move
   the carried object over that point above the container's rim, lower it, open, retract.
-- `pull`: grasp the handle, then move the hand rigidly with the joint: along the drawer's sliding
-  axis, or around the door's hinge axis.
+- `pull`: grasp the handle, then move the hand with the joint: rigidly along the drawer's sliding
+  axis; for a door, the gripper point along the handle's arc around the hinge, the hand turning with
+  the door as far as the arm reaches and the handle turning in the pinch past that
+  (`SimRobot.pivot_grasp`).
 - `pour`: move the bottle's mouth over the plate point, tilt the bottle about the fingers' axis.
 """
 
@@ -31,6 +33,7 @@ from langservo.sim.camera import pixel_ray
 from langservo.sim.robot import Pose
 
 if TYPE_CHECKING:
+    from langservo.sim.robot import SimRobot
     from langservo.sim.world import SceneObject, SimWorld
 
 
@@ -223,16 +226,22 @@ def pull(world: "SimWorld", obj: "SceneObject", joint_link: int, pixel: tuple[fl
     axis = joint_frame.R @ np.array(info[13])
     origin = joint_frame.t
     start = robot.hand_pose()
+    revolute = info[2] != pb.JOINT_PRISMATIC
+    if revolute:
+        # The gripper point follows the handle's arc; the handle turns in the pinch
+        # (SimRobot.pivot_grasp), so the hand need not turn with the door (see _door_hand).
+        robot.pivot_grasp()
+    tool = robot.tool_pose().t
+    turn = 0.0  # how far the hand has turned about the hinge axis (rad)
     q0 = pb.getJointState(obj.body, joint_link, physicsClientId=world.client)[0]
     travel = fraction * (upper - lower) - (q0 - lower)
-    steps = max(10, int(abs(travel) / (0.01 if info[2] == pb.JOINT_PRISMATIC else 0.03)))
+    steps = max(10, int(abs(travel) / (0.03 if revolute else 0.01)))
     for k in range(1, steps + 1):
         a = travel * k / steps
-        if info[2] == pb.JOINT_PRISMATIC:
+        if not revolute:
             target = Pose(start.R, start.t + axis * a)
         else:
-            Rz = Rotation.from_rotvec(axis / np.linalg.norm(axis) * a).as_matrix()
-            target = Pose(Rz @ start.R, origin + Rz @ (start.t - origin))
+            target, turn = _door_hand(robot, start, tool, origin, axis, a, turn)
         dp, _ = robot.move_hand_to(target, duration=duration / steps)
         if dp > 0.03:
             break
@@ -241,6 +250,39 @@ def pull(world: "SimWorld", obj: "SceneObject", joint_link: int, pixel: tuple[fl
     q1 = pb.getJointState(obj.body, joint_link, physicsClientId=world.client)[0]
     moved = f"{math.degrees(q1 - q0):.1f} deg" if info[2] == pb.JOINT_REVOLUTE else f"{(q1 - q0) * 100:.1f} cm"
     return PrimitiveResult(True, f"pull: moved the hand along the joint; it opened {moved}")
+
+
+def _door_hand(robot: "SimRobot", start: Pose, tool: np.ndarray, origin: np.ndarray, axis: np.ndarray,
+               angle: float, turn: float) -> tuple[Pose, float]:
+    """The hand pose for a door opened `angle` rad past the grasp, and how far it turns the hand.
+
+    The gripper point (`tool`, world m, at the grasp) goes round the hinge (`origin`, `axis`) with the
+    handle. The hand turns about the hinge axis with the door when the arm reaches that from its
+    current joints; else it keeps its last turn, else half of it, else none, whichever it reaches
+    first. A hand turning rigidly with the door ran the wrist into its limit after 20 deg from some
+    servoed start poses; a hand that never turns reaches less far with others (56 deg against 84)
+    and knocks its side against the door."""
+    k = axis / np.linalg.norm(axis)
+
+    def hand(b: float) -> Pose:
+        R = Rotation.from_rotvec(k * b).as_matrix() @ start.R
+        at = origin + Rotation.from_rotvec(k * angle).as_matrix() @ (tool - origin)
+        return Pose(R, at - R @ (start.R.T @ (tool - start.t)))
+
+    candidates = (angle, turn, turn / 2, 0.0)
+    for b in candidates:
+        if _reachable(robot, hand(b)):
+            return hand(b), b
+    return hand(turn), turn
+
+
+def _reachable(robot: "SimRobot", hand: Pose) -> bool:
+    """Whether the arm reaches `hand` from its current joints without re-seeding the IK (the turn
+    that needs no other arm configuration); the arm is left where it was."""
+    q = robot.joint_positions()
+    _, dp, dr = robot.solve_ik(hand, restarts=0)
+    robot.reset_joints(q)
+    return dp < 1e-3 and dr < 1e-2
 
 
 def _moves_with(world: "SimWorld", body: int, link: int, joint_link: int) -> bool:

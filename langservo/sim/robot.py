@@ -7,7 +7,8 @@ object, doors and particles move under real physics while the arm follows exactl
 
 Grasping (documented choice): `close_gripper` drives the fingers closed with a force until they
 stall; then a fixed constraint between the hand and one touched object link is created at their
-current relative pose, so the object is held rigidly until `open_gripper` removes it. The link is
+current relative pose, so the object is held rigidly until `open_gripper` removes it (`pivot_grasp`
+turns it into a pivot at the gripper point, for door handles). The link is
 one pinched by both fingers (contact normals within ~78 deg of the closing axis), preferring the
 primitive's target; the target also counts when both fingers touch it at all with the gripper not
 shut, or one finger pinches it while the gripper stalled > 3 mm open. Finger friction alone would
@@ -359,14 +360,7 @@ class SimRobot:
         if not group:
             return
         body, link = group[0]
-        # Constraint frames are relative to the links' centre-of-mass (inertial) frames.
-        st = pb.getLinkState(self.body, panda.HAND_LINK, computeForwardKinematics=True, physicsClientId=self._cid)
-        hand = Pose.from_pb(st[0], st[1])
-        if link == -1:
-            pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=self._cid)
-        else:
-            pos, orn = pb.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=self._cid)[:2]
-        obj = Pose.from_pb(pos, orn)
+        hand, obj = self._com_pose(self.body, panda.HAND_LINK), self._com_pose(body, link)
         rel = hand.inverse().compose(obj)  # object frame in the hand frame
         cid = pb.createConstraint(self.body, panda.HAND_LINK, body, link, pb.JOINT_FIXED, [0, 0, 0],
                                   parentFramePosition=rel.t.tolist(), childFramePosition=[0, 0, 0],
@@ -374,6 +368,36 @@ class SimRobot:
                                   physicsClientId=self._cid)
         pb.changeConstraint(cid, maxForce=300.0, physicsClientId=self._cid)
         self.grasp = Grasp(body, link, cid)
+
+    def pivot_grasp(self) -> bool:
+        """Let the held link turn about the gripper point, as a bar handle turns in a pinch: the fixed
+        grasp constraint becomes a point-to-point one there. Returns False (and changes nothing) when
+        nothing is held.
+
+        The pull primitive uses it for doors: a hand rigidly fixed to a door handle must turn with the
+        door, and the wrist can run into its limit well before the door is open (joint 5 at -2.97 rad
+        after 20 deg of a closet door, from a servoed start pose)."""
+        if self.grasp is None:
+            return False
+        body, link = self.grasp.body, self.grasp.link
+        tool = self.tool_pose().t
+        hand, obj = self._com_pose(self.body, panda.HAND_LINK), self._com_pose(body, link)
+        pb.removeConstraint(self.grasp.constraint, physicsClientId=self._cid)
+        cid = pb.createConstraint(self.body, panda.HAND_LINK, body, link, pb.JOINT_POINT2POINT, [0, 0, 0],
+                                  parentFramePosition=(hand.R.T @ (tool - hand.t)).tolist(),
+                                  childFramePosition=(obj.R.T @ (tool - obj.t)).tolist(),
+                                  physicsClientId=self._cid)
+        pb.changeConstraint(cid, maxForce=300.0, physicsClientId=self._cid)
+        self.grasp = Grasp(body, link, cid)
+        return True
+
+    def _com_pose(self, body: int, link: int) -> Pose:
+        """A link's centre-of-mass (inertial) frame in the world: constraint frames are relative to it."""
+        if link == -1:
+            pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=self._cid)
+        else:
+            pos, orn = pb.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=self._cid)[:2]
+        return Pose.from_pb(pos, orn)
 
     def release(self) -> None:
         """Remove the grasp constraint (if any) without moving the fingers."""
