@@ -117,6 +117,12 @@ class TaskRunConfig:
     # servo goes on on the Jacobian's prediction (up to `servo.max_predicted_frames`), which near the
     # goal is accurate. None: only a target last seen touching the arm or carried object counts as hidden.
     lost_near_goal_px: float | None = 20.0
+    # A target region smaller than this fraction of the last measured one is taken as lost for that
+    # frame: frames are 0.1 s apart, so a region that halved in one is a sliver the segmenter half
+    # found (a closet handle between the fingers: 558 px, then 246 px with the line's error 5 -> 50 px,
+    # then gone), and its error would replace the near-goal one the servo predicts from over the lost
+    # frames. None: every region counts.
+    min_area_ratio: float | None = 0.5
     # With `fill_occlusion`: also fill the hidden part of an ellipse fitted to the target's visible
     # outline (a container's rim, see `geometry.amodal`); None: the convex hull only.
     amodal: AmodalConfig | None = AmodalConfig()
@@ -317,6 +323,7 @@ class _Stage:
         self._last_measured: StackedError | None = None  # the latest error measured (kept over lost frames)
         self.near_goal_px: float | None = None  # see TaskRunConfig.lost_near_goal_px (at this camera's width)
         self.amodal: AmodalConfig | None = None  # see TaskRunConfig.amodal
+        self.min_area_ratio: float | None = None  # see TaskRunConfig.min_area_ratio
         self._last_target_mask: np.ndarray | None = None
         self.par_as_angle = False
         self._par_prev: dict[int, float] = {}
@@ -383,6 +390,13 @@ class _Stage:
         px = np.array([u == "px" for u in err.units])
         return bool(px.any()) and float(np.max(np.abs(err.vector[px]))) <= self.near_goal_px
 
+    def _sliver(self, region: np.ndarray) -> bool:
+        """Is the (H, W) bool target `region` under `min_area_ratio` of the last measured one?"""
+        last = self._last_target_mask
+        if self.min_area_ratio is None or last is None:
+            return False
+        return float(region.sum()) < self.min_area_ratio * float(last.sum())
+
     def _gate_target(self) -> None:
         """Clear the target map outside its gated region. What lies in front of the target (the arm,
         the carried object) cannot be target, so it is cleared first: a segmenter that spills onto
@@ -431,6 +445,8 @@ class _Stage:
             err = inter.errors(self.last_maps["target"], self.last_maps.get("carried"))
         else:
             err = inter.errors(self.last_maps["target"])
+        if err is not None and self._sliver(self.last_maps["target"] >= self.threshold):
+            err = None
         if err is not None:
             err = self._round_target_par(err)
             if self.par_as_angle:
@@ -617,6 +633,7 @@ def _run_stage(stage: StageResult, env: TaskEnvironment, perception: Perception,
     if inter.image_size is not None:
         runner.near_goal_px = config.near_goal_radius(inter.image_size[0])
     runner.amodal = config.amodal
+    runner.min_area_ratio = config.min_area_ratio
     try:
         stage.servo = _servo(runner, env.robot, stage.axes, config, stage.tolerance)
         notes = []
