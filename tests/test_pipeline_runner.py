@@ -241,6 +241,39 @@ def test_a_target_lost_near_its_goal_is_followed_on_the_prediction():
         TaskRunConfig(lost_near_goal_px=0.0)
 
 
+class SliverPerception(MaskPerception):
+    """Within `radius` px of the gripper point the target shows as a sliver: its top rows only (about
+    a tenth of the disc, centroid ~5 px above the centre), as a segmenter half-finding an object
+    between the fingers."""
+
+    def __init__(self, env: PlanarEnv, radius: float) -> None:
+        super().__init__(env)
+        self.radius = radius
+
+    def saliency(self, image, prompts):
+        maps = super().saliency(image, prompts)
+        for k, m in enumerate(maps):
+            vv, uu = np.nonzero(m)
+            if len(uu) and np.hypot(uu.mean() - SIZE / 2, vv.mean() - 0.8 * SIZE) <= self.radius:
+                m[vv.min() + 2:] = 0.0
+        return maps
+
+
+def test_a_sliver_of_the_target_counts_as_lost():
+    def final_offset(config: TaskRunConfig) -> tuple[bool, float]:
+        env = PlanarEnv()
+        result = run_task("grasp the lemon", env, SliverPerception(env, radius=8.0), config=config)
+        lemon = np.array(env.objects["the lemon"]) - env.px_per_m * env.robot.q[:2]
+        return result.success, float(np.linalg.norm(lemon - np.array([SIZE / 2, 0.8 * SIZE])))
+
+    ok, offset = final_offset(FAST)
+    assert ok and offset < 2.0  # servoed on the prediction over the sliver frames
+    ok, offset = final_offset(dataclasses.replace(FAST, min_area_ratio=None))
+    assert offset > 3.0  # chased the sliver's centroid
+    with pytest.raises(ValueError, match="min_area_ratio"):
+        TaskRunConfig(min_area_ratio=1.0)
+
+
 def test_grasp_slip_is_a_failure():
     env = PlanarEnv(holds_after_grasp=False)
     result = run_task("put the lemon in the bowl", env, MaskPerception(env), config=FAST)

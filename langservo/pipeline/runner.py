@@ -136,6 +136,8 @@ class TaskRunConfig:
             raise ValueError("reference_width must be >= 1")
         if self.lost_near_goal_px is not None and not self.lost_near_goal_px > 0:
             raise ValueError(f"TaskRunConfig.lost_near_goal_px must be > 0 or None, got {self.lost_near_goal_px}")
+        if self.min_area_ratio is not None and not 0.0 < self.min_area_ratio < 1.0:
+            raise ValueError(f"TaskRunConfig.min_area_ratio must be in (0, 1) or None, got {self.min_area_ratio}")
 
     def pixel_tolerance(self, width: int) -> float:
         return max(1.0, self.tolerance_px * width / self.reference_width)
