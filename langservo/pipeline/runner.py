@@ -121,7 +121,9 @@ class TaskRunConfig:
     # frame: frames are 0.1 s apart, so a region that halved in one is a sliver the segmenter half
     # found (a closet handle between the fingers: 558 px, then 246 px with the line's error 5 -> 50 px,
     # then gone), and its error would replace the near-goal one the servo predicts from over the lost
-    # frames. None: every region counts.
+    # frames. Object-gripper stages only: in the place stage the carried object covers half the
+    # container from one exploratory move to the next, and dropping those views left the Jacobian
+    # unexplored (2 rows of 12 failed so at seed 0). None: every region counts.
     min_area_ratio: float | None = 0.5
     # With `fill_occlusion`: also fill the hidden part of an ellipse fitted to the target's visible
     # outline (a container's rim, see `geometry.amodal`); None: the convex hull only.
@@ -447,7 +449,8 @@ class _Stage:
             err = inter.errors(self.last_maps["target"], self.last_maps.get("carried"))
         else:
             err = inter.errors(self.last_maps["target"])
-        if err is not None and self._sliver(self.last_maps["target"] >= self.threshold):
+        if (err is not None and not isinstance(inter, ObjectObjectInteraction)
+                and self._sliver(self.last_maps["target"] >= self.threshold)):
             err = None
         if err is not None:
             err = self._round_target_par(err)
