@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import time
 import traceback
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -69,6 +70,10 @@ PANDA_SERVO = UIBVSConfig(
     max_predicted_frames=30,
     coast_lost=True,
 )
+
+# Measured frames whose largest target region the sliver rule (TaskRunConfig.min_area_ratio) compares
+# with: 0.5 s, over which a real view's region changes by a few tenths at most.
+SLIVER_WINDOW = 5
 
 
 @dataclass(frozen=True)
@@ -117,8 +122,9 @@ class TaskRunConfig:
     # servo goes on on the Jacobian's prediction (up to `servo.max_predicted_frames`), which near the
     # goal is accurate. None: only a target last seen touching the arm or carried object counts as hidden.
     lost_near_goal_px: float | None = 20.0
-    # A target region smaller than this fraction of the last measured one is taken as lost for that
-    # frame: frames are 0.1 s apart, so a region that halved in one is a sliver the segmenter half
+    # A target region smaller than this fraction of the largest of the last few measured ones
+    # (SLIVER_WINDOW) is taken as lost for that frame: frames are 0.1 s apart, so a region that halved
+    # within a few is a sliver the segmenter half
     # found (a closet handle between the fingers: 558 px, then 246 px with the line's error 5 -> 50 px,
     # then gone), and its error would replace the near-goal one the servo predicts from over the lost
     # frames. Object-gripper stages only: in the place stage the carried object covers half the
@@ -329,6 +335,7 @@ class _Stage:
         self.amodal: AmodalConfig | None = None  # see TaskRunConfig.amodal
         self.min_area_ratio: float | None = None  # see TaskRunConfig.min_area_ratio
         self._last_target_mask: np.ndarray | None = None
+        self._areas: deque[int] = deque(maxlen=SLIVER_WINDOW)  # the target's last measured areas (px)
         self.par_as_angle = False
         self._par_prev: dict[int, float] = {}
 
@@ -395,11 +402,12 @@ class _Stage:
         return bool(px.any()) and float(np.max(np.abs(err.vector[px]))) <= self.near_goal_px
 
     def _sliver(self, region: np.ndarray) -> bool:
-        """Is the (H, W) bool target `region` under `min_area_ratio` of the last measured one?"""
-        last = self._last_target_mask
-        if self.min_area_ratio is None or last is None:
+        """Is the (H, W) bool target `region` under `min_area_ratio` of the largest of the last
+        `SLIVER_WINDOW` measured ones? (Not just the last one: a region may fall apart over two frames,
+        558 -> 300 -> 160 px, each above half the one before.)"""
+        if self.min_area_ratio is None or not self._areas:
             return False
-        return float(region.sum()) < self.min_area_ratio * float(last.sum())
+        return float(region.sum()) < self.min_area_ratio * max(self._areas)
 
     def _gate_target(self) -> None:
         """Clear the target map outside its gated region. What lies in front of the target (the arm,
@@ -457,6 +465,7 @@ class _Stage:
             if self.par_as_angle:
                 err = self._par_angles(err)
             self._last_target_mask = self.last_maps["target"] >= self.threshold
+            self._areas.append(int(self._last_target_mask.sum()))
             self.hidden_frames = 0
             self.last_error = self._last_measured = err
             return err.vector
