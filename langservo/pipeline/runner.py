@@ -124,12 +124,12 @@ class TaskRunConfig:
     lost_near_goal_px: float | None = 20.0
     # A target region smaller than this fraction of the largest of the last few measured ones
     # (SLIVER_WINDOW) is taken as lost for that frame: frames are 0.1 s apart, so a region that halved
-    # within a few is a sliver the segmenter half
-    # found (a closet handle between the fingers: 558 px, then 246 px with the line's error 5 -> 50 px,
-    # then gone), and its error would replace the near-goal one the servo predicts from over the lost
-    # frames. Object-gripper stages only: in the place stage the carried object covers half the
-    # container from one exploratory move to the next, and dropping those views left the Jacobian
-    # unexplored (2 rows of 12 failed so at seed 0). None: every region counts.
+    # within a few is a sliver the segmenter half found (a closet handle between the fingers: 558 px,
+    # then 246 px with the line's error 5 -> 50 px, then gone), and its error would replace the
+    # near-goal one the servo predicts from over the lost frames. Object-gripper stages only: in the
+    # place stage the carried object covers half the container from one exploratory move to the next,
+    # and dropping those views left the Jacobian unexplored (2 of the 12 rows failed so at seed 0).
+    # None: every region counts.
     min_area_ratio: float | None = 0.5
     # With `fill_occlusion`: also fill the hidden part of an ellipse fitted to the target's visible
     # outline (a container's rim, see `geometry.amodal`); None: the convex hull only.
