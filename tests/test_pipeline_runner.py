@@ -212,11 +212,15 @@ class NearBlindPerception(MaskPerception):
 
     def saliency(self, image, prompts):
         maps = super().saliency(image, prompts)
-        for k, m in enumerate(maps):
+        for m in maps:
             vv, uu = np.nonzero(m)
             if len(uu) and np.hypot(uu.mean() - SIZE / 2, vv.mean() - 0.8 * SIZE) <= self.radius:
-                maps[k] = 0.0
+                self.hide(m, vv)
         return maps
+
+    def hide(self, m: np.ndarray, vv: np.ndarray) -> None:
+        """Blank the map `m` (in place) of a target near the gripper point; `vv`: its pixels' rows."""
+        m[:] = 0.0
 
 
 def test_a_target_lost_near_its_goal_is_followed_on_the_prediction():
@@ -241,22 +245,13 @@ def test_a_target_lost_near_its_goal_is_followed_on_the_prediction():
         TaskRunConfig(lost_near_goal_px=0.0)
 
 
-class SliverPerception(MaskPerception):
+class SliverPerception(NearBlindPerception):
     """Within `radius` px of the gripper point the target shows as a sliver: its top rows only (about
     a tenth of the disc, centroid ~5 px above the centre), as a segmenter half-finding an object
     between the fingers."""
 
-    def __init__(self, env: PlanarEnv, radius: float) -> None:
-        super().__init__(env)
-        self.radius = radius
-
-    def saliency(self, image, prompts):
-        maps = super().saliency(image, prompts)
-        for k, m in enumerate(maps):
-            vv, uu = np.nonzero(m)
-            if len(uu) and np.hypot(uu.mean() - SIZE / 2, vv.mean() - 0.8 * SIZE) <= self.radius:
-                m[vv.min() + 2:] = 0.0
-        return maps
+    def hide(self, m: np.ndarray, vv: np.ndarray) -> None:
+        m[vv.min() + 2:] = 0.0
 
 
 def test_a_sliver_of_the_target_counts_as_lost():

@@ -457,15 +457,15 @@ class _Stage:
             err = inter.errors(self.last_maps["target"], self.last_maps.get("carried"))
         else:
             err = inter.errors(self.last_maps["target"])
-        if (err is not None and not isinstance(inter, ObjectObjectInteraction)
-                and self._sliver(self.last_maps["target"] >= self.threshold)):
+        region = self.last_maps["target"] >= self.threshold
+        if err is not None and not isinstance(inter, ObjectObjectInteraction) and self._sliver(region):
             err = None
         if err is not None:
             err = self._round_target_par(err)
             if self.par_as_angle:
                 err = self._par_angles(err)
-            self._last_target_mask = self.last_maps["target"] >= self.threshold
-            self._areas.append(int(self._last_target_mask.sum()))
+            self._last_target_mask = region
+            self._areas.append(int(region.sum()))
             self.hidden_frames = 0
             self.last_error = self._last_measured = err
             return err.vector

@@ -263,16 +263,17 @@ def _door_hand(robot: "SimRobot", start: Pose, tool: np.ndarray, origin: np.ndar
     servoed start poses; a hand that never turns reaches less far with others (56 deg against 84)
     and knocks its side against the door."""
     k = axis / np.linalg.norm(axis)
+    at = origin + Rotation.from_rotvec(k * angle).as_matrix() @ (tool - origin)  # the grasped point now
+    grip = start.R.T @ (tool - start.t)  # the gripper point in the hand frame
 
     def hand(b: float) -> Pose:
         R = Rotation.from_rotvec(k * b).as_matrix() @ start.R
-        at = origin + Rotation.from_rotvec(k * angle).as_matrix() @ (tool - origin)
-        return Pose(R, at - R @ (start.R.T @ (tool - start.t)))
+        return Pose(R, at - R @ grip)
 
-    candidates = (angle, turn, turn / 2, 0.0)
-    for b in candidates:
-        if _reachable(robot, hand(b)):
-            return hand(b), b
+    for b in (angle, turn, turn / 2, 0.0):
+        pose = hand(b)
+        if _reachable(robot, pose):
+            return pose, b
     return hand(turn), turn
 
 
