@@ -7,7 +7,10 @@ from typing import Any
 
 from langservo.data.base import ReferringDataset, WithNegatives
 
-DATASET_NAMES: tuple[str, ...] = ("phrasecut", "umd", "dis5k", "sim", "mix")
+DATASET_NAMES: tuple[str, ...] = ("phrasecut", "umd", "dis5k", "sim", "coco", "labelme", "mix")
+
+# Negative tasks per image when your own labelled photos are evaluated (as the simulated data stores 2).
+EVAL_NEGATIVES_PER_IMAGE = 2
 
 
 @dataclass
@@ -65,8 +68,30 @@ def build_dataset(spec: DatasetSpec, split: str | None = None, negatives: bool =
         from langservo.data.simulated import SimulatedReferringDataset
 
         ds = SimulatedReferringDataset(spec.root, split, **spec.options)
+    elif name == "coco":
+        from langservo.data.coco import COCODataset
+
+        ds = COCODataset(spec.root, split, **spec.options)
+    elif name == "labelme":
+        from langservo.data.labelme import LabelmeDataset
+
+        ds = LabelmeDataset(spec.root, split, **spec.options)
     else:
         raise ValueError(f"unknown dataset {spec.name!r}; choose one of {DATASET_NAMES}")
     if negatives and spec.negative_prob > 0:
         ds = WithNegatives(ds, spec.negative_prob)
     return ds
+
+
+def evaluation_options(name: str, options: dict[str, Any]) -> dict[str, Any]:
+    """The dataset options an evaluation reads it with: the canonical phrase (no training templates), and
+    negative tasks where the dataset makes them (simulated: the stored ones; your own photos: phrases of
+    categories absent from the image)."""
+    out = dict(options)
+    if name == "sim":
+        out["include_negatives"] = True
+    if name in ("phrasecut", "dis5k", "coco", "labelme"):
+        out["templates"] = False
+    if name in ("coco", "labelme"):
+        out.setdefault("negatives", EVAL_NEGATIVES_PER_IMAGE)
+    return out

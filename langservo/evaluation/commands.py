@@ -9,18 +9,23 @@ from pathlib import Path
 
 from langservo.atomic import write_json_atomic
 
-DATASETS = ("phrasecut", "umd", "dis5k", "sim")
+DATASETS = ("phrasecut", "umd", "dis5k", "sim", "coco", "labelme")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "eval", help="evaluate a CLIPU2Net on PhraseCut, UMD+GT, DIS5K or the simulated dataset",
-        description="Prints the paper's table for the dataset (PhraseCut/sim: mIoU, cIoU; UMD+GT: MAE, S, wF, "
-                    "maxF; DIS5K: maxF, wF, MAE, S, maxE, HCE) and writes the metrics as JSON.")
+        "eval", help="evaluate a CLIPU2Net on PhraseCut, UMD+GT, DIS5K, the simulated dataset or your own "
+                     "labelled photos (COCO, Labelme)",
+        description="Prints the paper's table for the dataset (PhraseCut/sim/coco/labelme: mIoU, cIoU and the part "
+                    "metrics; UMD+GT: MAE, S, wF, maxF; DIS5K: maxF, wF, MAE, S, maxE, HCE) and writes the metrics "
+                    "as JSON.")
     p.add_argument("--model", default=None, help="checkpoint folder (default: the built-in model)")
     p.add_argument("--dataset", required=True, choices=DATASETS)
-    p.add_argument("--root", required=True, help="dataset folder")
-    p.add_argument("--split", default="test", help="split name (default: test)")
+    p.add_argument("--root", required=True, help="dataset folder (coco: the images folder)")
+    p.add_argument("--annotations", default=None, help="coco: the instances.json file")
+    p.add_argument("--phrases", default=None, help="coco/labelme: a phrase file (category -> phrases, YAML/JSON)")
+    p.add_argument("--labels", default=None, help="labelme: its --labels file (categories that give negatives)")
+    p.add_argument("--split", default=None, help="split name (default: test; coco/labelme: all)")
     p.add_argument("--limit", type=int, default=None, help="evaluate at most this many tasks")
     p.add_argument("--threshold", type=float, default=0.5, help="binarisation threshold for IoU")
     p.add_argument("--device", default="cpu")
@@ -32,13 +37,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_eval)
 
 
-def _dataset(name: str, root: str, split: str):
-    from langservo.data.registry import DatasetSpec, build_dataset
+def _dataset(args: argparse.Namespace):
+    from langservo.data.registry import DatasetSpec, build_dataset, evaluation_options
 
-    options = {"include_negatives": True} if name == "sim" else {}
-    if name in ("phrasecut", "dis5k"):
-        options["templates"] = False
-    return build_dataset(DatasetSpec(name=name, root=root, split=split, options=options), negatives=False)
+    own = args.dataset in ("coco", "labelme")
+    if not own and (args.annotations or args.phrases or args.labels):
+        raise ValueError("--annotations, --phrases and --labels are for --dataset coco / labelme")
+    if args.dataset == "labelme" and args.annotations:
+        raise ValueError("--annotations is for --dataset coco (a Labelme folder holds its own labels)")
+    if args.dataset == "coco" and args.labels:
+        raise ValueError("--labels is for --dataset labelme (COCO files list their categories)")
+    options = {k: v for k, v in (("annotations", args.annotations), ("phrases", args.phrases),
+                                 ("labels", args.labels)) if v}
+    args.split = args.split or ("all" if own else "test")
+    return build_dataset(DatasetSpec(name=args.dataset, root=args.root, split=args.split,
+                                     options=evaluation_options(args.dataset, options)), negatives=False)
 
 
 def _eval(args: argparse.Namespace) -> int:
@@ -47,7 +60,7 @@ def _eval(args: argparse.Namespace) -> int:
     from langservo.segmentation import load_model
 
     try:
-        dataset = _dataset(args.dataset, args.root, args.split)
+        dataset = _dataset(args)
     except (FileNotFoundError, ValueError) as exc:
         print(f"eval: {exc}", file=sys.stderr)
         return 2

@@ -19,7 +19,8 @@ from langservo.evaluation.metrics import ReferringIoU, SaliencyMetrics
 PredictFn = Callable[[np.ndarray, Sequence[str]], np.ndarray]
 
 # Which metric family each dataset is reported with in the paper.
-DATASET_PROTOCOL: dict[str, str] = {"phrasecut": "iou", "sim": "iou", "umd": "saliency", "dis5k": "saliency"}
+DATASET_PROTOCOL: dict[str, str] = {"phrasecut": "iou", "sim": "iou", "umd": "saliency", "dis5k": "saliency",
+                                    "coco": "iou", "labelme": "iou"}
 
 
 @dataclass
@@ -94,7 +95,7 @@ def predictor_fn(model: Any, device: str = "cpu", bf16: bool = True, keep_weight
 def evaluate_dataset(predict: PredictFn, dataset_name: str, dataset: ReferringDataset, split: str,
                      threshold: float = 0.5, limit: int | None = None, progress: bool = False,
                      model_name: str = "") -> EvalReport:
-    """The paper's protocol for ``dataset_name``: IoU for phrasecut/sim, saliency metrics for umd/dis5k."""
+    """The paper's protocol for ``dataset_name``: IoU for phrasecut/sim/coco/labelme, saliency metrics for umd/dis5k."""
     protocol = DATASET_PROTOCOL.get(dataset_name)
     if protocol is None:
         raise ValueError(f"no evaluation protocol for dataset {dataset_name!r}; known: {sorted(DATASET_PROTOCOL)}")

@@ -19,9 +19,13 @@ TABLE_COLUMNS: dict[str, list[tuple[str, str, str]]] = {
             ("mIoU part", "miou_part", "{:.3f}"), ("part->obj IoU", "part_object_iou", "{:.3f}"),
             ("neg FP", "negative_fp", "{:.3f}")],
 }
+# Your own labelled photos: the same columns as the simulated split, with the part leak.
+TABLE_COLUMNS["coco"] = TABLE_COLUMNS["labelme"] = TABLE_COLUMNS["sim"][:5] + [
+    ("part leak", "part_leak", "{:.3f}"), ("neg FP", "negative_fp", "{:.3f}")]
 
 TABLE_TITLES: dict[str, str] = {
     "phrasecut": "PhraseCut", "umd": "UMD+GT", "dis5k": "DIS-TE (1-4)", "sim": "Simulated referring test split",
+    "coco": "Your labelled photos (COCO)", "labelme": "Your labelled photos (Labelme)",
 }
 
 

@@ -23,11 +23,14 @@ from langservo.data.registry import DatasetSpec
 from langservo.training.loss import LossConfig
 
 
+BUILTIN_MODEL = "builtin"  # model.pretrained value naming the package's built-in model
+
+
 @dataclass
 class ModelSpec:
     """Which model to train (exactly one of ``pretrained``, ``config``, ``compact``, or none: paper default).
 
-    pretrained: a CLIPU2Net folder (from_pretrained) to fine-tune.
+    pretrained: a CLIPU2Net folder (from_pretrained) to fine-tune, or "builtin" (the package's built-in model).
     config: CLIPU2NetConfig fields.
     compact: keyword arguments of ``CLIPU2NetConfig.compact`` (small from-scratch CLIP).
     tokenizer: a tokenizer folder; None -> the config's; with ``build_tokenizer`` a new one is built.
@@ -48,6 +51,27 @@ class ModelSpec:
         chosen = [k for k in ("pretrained", "config", "compact") if getattr(self, k) is not None]
         if len(chosen) > 1:
             raise ValueError(f"model: give only one of pretrained/config/compact, got {chosen}")
+        if self.pretrained is not None and (not isinstance(self.pretrained, str) or not self.pretrained.strip()):
+            raise ValueError(f"model.pretrained must be a model folder or {BUILTIN_MODEL!r}, got {self.pretrained!r}")
+
+    def pretrained_folder(self) -> Path | None:
+        """The folder ``pretrained`` names ("builtin": the package's model), or None."""
+        if self.pretrained is None:
+            return None
+        if self.pretrained == BUILTIN_MODEL:
+            from langservo.segmentation.loading import builtin_model_dir
+
+            return builtin_model_dir()
+        return Path(self.pretrained)
+
+    def check_pretrained(self) -> None:
+        """Raise FileNotFoundError, naming what to give instead, unless ``pretrained`` is a model folder
+        (checked when training starts, not when a config is read: recipes name folders made by earlier stages)."""
+        folder = self.pretrained_folder()
+        if folder is not None and not (folder / "config.json").is_file():
+            raise FileNotFoundError(
+                f"model.pretrained: {folder} is not a model folder (no config.json); give a folder written by "
+                f"`langservo train` (its export_dir) or save_pretrained, or {BUILTIN_MODEL!r} for the built-in model")
 
 
 @dataclass

@@ -12,8 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from langservo.atomic import write_text_atomic
-from langservo.data.registry import DatasetSpec, build_dataset
-from langservo.training.config import TrainConfig
+from langservo.data.registry import DatasetSpec, build_dataset, evaluation_options
+from langservo.training.config import BUILTIN_MODEL, TrainConfig
 
 MAX_MB = 50.0
 
@@ -24,11 +24,7 @@ def evaluate_split(model: Any, spec: DatasetSpec, split: str, threshold: float =
     ``data_sha256`` (the split's fingerprint) where the dataset has one."""
     from langservo.evaluation.runner import DATASET_PROTOCOL, evaluate_dataset, predictor_fn
 
-    options = dict(spec.options)
-    if spec.name == "sim":
-        options["include_negatives"] = True
-    if spec.name in ("phrasecut", "dis5k"):
-        options["templates"] = False
+    options = evaluation_options(spec.name, spec.options)
     if spec.name not in DATASET_PROTOCOL:
         raise ValueError(f"no evaluation protocol for {spec.name!r}")
     dataset = build_dataset(DatasetSpec(spec.name, spec.root, split, 0.0, options, spec.parts), negatives=False)
@@ -72,7 +68,7 @@ def export_model(model: Any, config: TrainConfig, dest: str | Path, train_info: 
             for split in dict.fromkeys([ev.split, "val"]):
                 try:
                     res = evaluate_split(model, spec, split, ev.threshold, ev.limit, progress)
-                except ValueError:
+                except (ValueError, FileNotFoundError):  # no such split (e.g. no instances_val.json)
                     if split == ev.split:
                         raise
                     continue
@@ -100,9 +96,9 @@ def export_model(model: Any, config: TrainConfig, dest: str | Path, train_info: 
 def parent_training(config: TrainConfig) -> dict[str, Any] | None:
     """The exported folder a fine-tuning run started from (``model.pretrained``): its metrics.json and
     train_config.json, or None when the run did not start from such a folder (from scratch, or a hub id)."""
-    if config.model.pretrained is None:
+    folder = config.model.pretrained_folder()
+    if folder is None:
         return None
-    folder = Path(config.model.pretrained)
     try:
         metrics = json.loads((folder / "metrics.json").read_text())
     except (OSError, ValueError):
@@ -111,7 +107,8 @@ def parent_training(config: TrainConfig) -> dict[str, Any] | None:
         train_config = json.loads((folder / "train_config.json").read_text())
     except (OSError, ValueError):
         train_config = {}
-    return {"folder": str(folder), "metrics": metrics, "config": train_config}
+    shown = "langservo/segmentation/builtin" if config.model.pretrained == BUILTIN_MODEL else str(folder)
+    return {"folder": shown, "metrics": metrics, "config": train_config}
 
 
 def _fmt(metrics: dict[str, Any], key: str, fmt: str = "{:.3f}") -> str:
@@ -119,9 +116,15 @@ def _fmt(metrics: dict[str, Any], key: str, fmt: str = "{:.3f}") -> str:
     return "-" if v is None else fmt.format(v)
 
 
+# What each kind of data is, for the card's data line.
+_DATA_KINDS: dict[str, str] = {"sim": "simulated referring dataset, split by scene",
+                               "coco": "labelled photos, COCO instances", "labelme": "labelled photos, Labelme"}
+
+
 def _data_line(spec: DatasetSpec) -> str:
     if spec.name != "mix":
-        return f"`{spec.root}` (simulated referring dataset, split by scene)"
+        where = f"`{spec.root}`" + (f" with `{spec.options['annotations']}`" if "annotations" in spec.options else "")
+        return f"{where} ({_DATA_KINDS.get(spec.name, spec.name)})"
     roots = [p.root for p in spec.parts]
     return "a mix of " + ", ".join(f"`{r}` (x{roots.count(r)})" if roots.count(r) > 1 else f"`{r}`"
                                    for r in dict.fromkeys(roots)) + " (simulated referring datasets, split by scene)"

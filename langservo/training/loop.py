@@ -123,6 +123,7 @@ def _train(config: TrainConfig, ctx: DistContext, extra_corpus: list[str]) -> Tr
     barrier(ctx)
     torch.manual_seed(config.seed)  # same initial weights on every rank (DDP also broadcasts them)
 
+    config.model.check_pretrained()  # before the data are read
     dataset = build_dataset(config.data)
     corpus = dataset_corpus(dataset) + list(extra_corpus)
     if ctx.is_main or not config.model.build_tokenizer:

@@ -36,7 +36,8 @@ def build_model(spec: ModelSpec, corpus: Iterable[str] | None = None, work_dir: 
             tokenizer = build_clip_tokenizer(list(corpus), tokenizer_dir, vocab_size=spec.tokenizer_vocab_size)
 
     if spec.pretrained is not None:
-        model = CLIPU2Net.from_pretrained(spec.pretrained)
+        spec.check_pretrained()
+        model = CLIPU2Net.from_pretrained(spec.pretrained_folder())
         if tokenizer is not None:
             raise ValueError("build_tokenizer cannot be combined with a pretrained model (its text encoder "
                              "was trained with its own tokenizer)")
