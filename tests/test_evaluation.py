@@ -81,7 +81,7 @@ def test_tables_have_the_paper_columns():
     assert "| F^m_beta | F^w_beta | MAE | S_alpha | E^m_phi | HCE_gamma |" in t and "| 0.846 |" in t and "1326" in t
     assert "| mIoU | cIoU |" in format_table("phrasecut", {"miou": 0.5})
     with pytest.raises(ValueError):
-        format_table("coco", {})
+        format_table("voc", {})
 
 
 @pytest.fixture(scope="module")

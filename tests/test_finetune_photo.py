@@ -18,6 +18,13 @@ from langservo.training.config import ModelSpec, load_train_config
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@pytest.fixture(scope="module")
+def start(tmp_path_factory):
+    """A tiny random model folder whose tokenizer was built on the photo's and the drawn scene's phrases."""
+    corpus = [f"the {n.replace('_', ' ')}" for n in arc2017()["names"]] + ["the mug", "the handle of the mug", "the bowl"]
+    return tiny_model(tmp_path_factory.mktemp("start"), corpus)[1]
+
+
 def test_example_config_starts_from_the_builtin_model_with_the_backbone_frozen(tmp_path):
     cfg = load_train_config(ROOT / "configs" / "finetune-coco.yaml")
     assert cfg.data.name == "coco" and "annotations" in cfg.data.options and cfg.data.negative_prob > 0
@@ -37,10 +44,8 @@ def test_example_config_starts_from_the_builtin_model_with_the_backbone_frozen(t
 
 
 @pytest.mark.e2e
-def test_finetune_on_the_photo_exports_a_model_that_eval_reads(tmp_path, capsys):
+def test_finetune_on_the_photo_exports_a_model_that_eval_reads(start, tmp_path, capsys):
     images, ann = write_coco(tmp_path / "coco", "polygon")
-    names = arc2017()["names"]
-    _, start = tiny_model(tmp_path / "start", [f"the {n.replace('_', ' ')}" for n in names])
     cfg = yaml.safe_load((ROOT / "configs" / "finetune-coco.yaml").read_text())
     cfg["data"].update(root=str(images), split="all", options={"annotations": str(ann)})
     cfg["model"]["pretrained"] = str(start)
@@ -55,7 +60,7 @@ def test_finetune_on_the_photo_exports_a_model_that_eval_reads(tmp_path, capsys)
     assert metrics["train_step"] == 3 and metrics["all_tasks"] == 8 and metrics["all_negative_tasks"] == 2
     assert 0.0 <= metrics["all_miou"] <= 1.0
     card = (export / "MODEL_CARD.md").read_text()
-    assert f"`{images}` with `{ann}` (labelled photos, COCO instances)" in card
+    assert f"`{images}` with `{ann}` (labelled photos, COCO instances)" in card and "fine-tuned it on labelled photos" in card
     # the backbone is frozen: its tensors are those of the start; the decoder learned
     before = safetensors.torch.load_file(str(start / "model.safetensors"))
     after = safetensors.torch.load_file(str(export / "model.safetensors"))
@@ -75,12 +80,11 @@ def test_finetune_on_the_photo_exports_a_model_that_eval_reads(tmp_path, capsys)
     assert "negative_fp" in printed["metrics"] or extra[1] == "labelme"
 
 
-def test_eval_cli_on_parts_prints_the_part_metrics(tmp_path, capsys):
+def test_eval_cli_on_parts_prints_the_part_metrics(start, tmp_path, capsys):
     from test_data_labelled import BOWL, HANDLE, MUG, _scene
 
     images, ann = _scene(tmp_path, [MUG, HANDLE, BOWL])
-    _, model = tiny_model(tmp_path / "m", ["the mug", "the handle of the mug", "the bowl"])
-    assert main(["eval", "--model", str(model), "--dataset", "coco", "--root", str(images),
+    assert main(["eval", "--model", str(start), "--dataset", "coco", "--root", str(images),
                  "--annotations", str(ann), "--out", str(tmp_path / "e.json"), "--fp32"]) == 0
     text = capsys.readouterr().out
     assert "**Your labelled photos (COCO)**" in text and "| mIoU part | part->obj IoU | part leak | neg FP |" in text

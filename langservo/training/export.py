@@ -130,6 +130,11 @@ def _data_line(spec: DatasetSpec) -> str:
                                    for r in dict.fromkeys(roots)) + " (simulated referring datasets, split by scene)"
 
 
+def _uses_photos(spec: DatasetSpec) -> bool:
+    """Whether the data are labelled photos (COCO / Labelme), in part or whole."""
+    return spec.name in ("coco", "labelme") or any(_uses_photos(p) for p in spec.parts)
+
+
 def _batch_line(config: TrainConfig) -> str:
     if config.prompts_per_image > 1:
         return (f"{config.batch_size} images with up to {config.prompts_per_image} phrases each "
@@ -192,8 +197,10 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
         "small width. No pretrained CLIP weights can be downloaded on the machine it was made on, so the whole",
         "model, backbone included, was trained from random initialisation on images rendered by this project's",
         "PyBullet simulator (`langservo datagen`). It knows the simulator's objects and their parts (handles,",
-        "blades, heads, doors, drawers) by the catalogue's phrases; it has never seen a real photograph and is",
-        "not a substitute for the paper's model on real images (load real CLIP weights for that, see README).",
+        "blades, heads, doors, drawers) by the catalogue's phrases; "
+        + ("this stage fine-tuned it on labelled photos (see Training), but it learnt to see from rendered images, and"
+           " it" if _uses_photos(config.data) else "it has never seen a real photograph and")
+        + " is not a substitute for the paper's model on real images (load real CLIP weights for that, see README).",
         "",
         *(["## Known limits", "", *[f"- {limit}" for limit in config.known_limits], ""] if config.known_limits else []),
         "## Architecture",
