@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 import pytest
 from fixtures.arc2017 import arc2017, write_coco, write_labelme
+from fixtures.builders import make_sim
 
 from langservo.data.base import WithNegatives
 from langservo.data.coco import COCODataset
@@ -58,7 +59,7 @@ def test_labelme_folder_round_trips_the_photo_masks(photo):
     assert ds.image_key(0) == "rgb" and len(ds) == 8
 
 
-def test_negatives_are_absent_categories_and_mix_with_other_datasets(photo):
+def test_negatives_are_absent_categories_and_mix_with_other_datasets(photo, tmp_path):
     images, ann = photo["rle"]
     ds = COCODataset(images, annotations=str(ann), negatives=2, templates=False)
     negs = [ds[i] for i in range(len(ds)) if ds[i].negative]
@@ -69,9 +70,11 @@ def test_negatives_are_absent_categories_and_mix_with_other_datasets(photo):
     # registered like the others: a training spec, negatives drawn from the vocabulary, a mix
     spec = DatasetSpec(name="mix", negative_prob=0.9, parts=[
         DatasetSpec(name="coco", root=str(images), split="all", options={"annotations": str(ann)}),
-        DatasetSpec(name="labelme", root=str(photo["labelme"]), split="all")])
+        DatasetSpec(name="labelme", root=str(photo["labelme"]), split="all"),
+        DatasetSpec(name="sim", root=str(make_sim(tmp_path / "sim")), split="train")])
     mixed = build_dataset(spec)
-    assert isinstance(mixed, WithNegatives) and len(mixed) == 16
+    assert isinstance(mixed, WithNegatives) and len(mixed) > 16 and mixed.sample(20).image.shape == (32, 32, 3)
+    assert "the red box" in mixed.vocabulary() and "the mouse traps" in mixed.vocabulary()
     rng = np.random.default_rng(0)
     drawn = [mixed.sample(i, rng) for i in range(16)]
     assert any(s.negative for s in drawn)

@@ -1,4 +1,5 @@
-"""langservo.data: referring-segmentation datasets (PhraseCut, UMD+GT, DIS5K, Mix, simulated) and transforms.
+"""langservo.data: referring-segmentation datasets (PhraseCut, UMD+GT, DIS5K, Mix, simulated, your own COCO /
+Labelme photos) and transforms.
 
     from langservo.data import build_dataset, DatasetSpec, ReferringTransform, TransformConfig
     ds = build_dataset(DatasetSpec(name="phrasecut", root="data/VGPhraseCut_v0", split="train", negative_prob=0.2))
@@ -21,11 +22,15 @@ _EXPORTS: dict[str, str] = {
     "DatagenConfig": "simulated", "SimulatedReferringDataset": "simulated", "generate": "simulated",
     "ReferringTransform": "transforms", "TransformConfig": "transforms", "collate": "transforms",
     "swap_left_right": "transforms", "UMDDataset": "umd",
+    "COCODataset": "coco", "LabelmeDataset": "labelme", "LabelledDataset": "labelled", "LabelError": "labelled",
 }
 __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:
     from .base import ReferringDataset, WithNegatives
+    from .coco import COCODataset
+    from .labelled import LabelError, LabelledDataset
+    from .labelme import LabelmeDataset
     from .dis5k import DIS5KDataset
     from .mix import MixDataset
     from .phrasecut import PhraseCutDataset, polygons_to_mask

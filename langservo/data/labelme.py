@@ -43,11 +43,10 @@ def shape_mask(shape: dict[str, Any], height: int, width: int, where: str) -> np
     if not isinstance(pts, list) or len(pts) < need or not all(isinstance(p, list) and len(p) == 2 for p in pts):
         raise LabelError(f"{where}: a {kind} needs at least {need} [x, y] points, got {pts!r}")
     xy = [(float(x), float(y)) for x, y in pts]
-    if kind != "circle":  # a circle's second point only gives the radius
-        for x, y in xy:
-            if not (-EDGE_TOLERANCE_PX <= x <= width + EDGE_TOLERANCE_PX
-                    and -EDGE_TOLERANCE_PX <= y <= height + EDGE_TOLERANCE_PX):
-                raise LabelError(f"{where}: the point ({x}, {y}) is outside the {width}x{height} image (width x height)")
+    for x, y in xy if kind != "circle" else xy[:1]:  # a circle's second point only gives the radius
+        if not (-EDGE_TOLERANCE_PX <= x <= width + EDGE_TOLERANCE_PX
+                and -EDGE_TOLERANCE_PX <= y <= height + EDGE_TOLERANCE_PX):
+            raise LabelError(f"{where}: the point ({x}, {y}) is outside the {width}x{height} image (width x height)")
     if kind == "mask":
         return _mask_shape(shape, xy, height, width, where)
     if kind == "polygon" and _polygon_area(xy) == 0.0:  # PIL would draw its outline: a line, not a region
