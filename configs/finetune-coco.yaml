@@ -33,7 +33,7 @@ max_minutes: 60
 batch_size: 8
 micro_batch_size: 8
 prompts_per_image: 4  # each batch entry is one photo with up to 4 of its phrases, encoded once
-lr: 0.0002
+lr: 0.0005  # the paper's (frozen CLIP); on README's ARC 2017 photo 30 steps at 2e-4 fitted nothing
 warmup_steps: 20
 min_lr_ratio: 0.05
 weight_decay: 0.01
