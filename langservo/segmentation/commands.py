@@ -34,7 +34,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     seg = subparsers.add_parser("segment", help="segment an image for one or more referring prompts")
     seg.add_argument("image", help="image file (PNG/JPEG; grey and RGBA are converted)")
     seg.add_argument("--prompt", action="append", required=True, help="referring expression (repeatable)")
-    seg.add_argument("--model", default=None, help="CLIPU2Net checkpoint folder (default: the built-in model)")
+    seg.add_argument("--model", default=None, help="CLIPU2Net checkpoint folder, or 'paper' for the authors' released "
+                                                   "model from the weights cache (default: the built-in model)")
+    seg.add_argument("--checkpoint", default=None, help="a CLIPU2Net checkpoint in the authors' format (.pt/.safetensors)")
+    seg.add_argument("--clip", default=None, help="CLIP weights for --checkpoint: OpenAI's ViT-B-16.pt, an OpenAI-format "
+                                                  "state_dict, or a transformers CLIP folder / hub id")
+    seg.add_argument("--raw-out", default=None, metavar="OUT.safetensors",
+                     help="also write the five maps before the sigmoid at the model's input size (outputs.0..4 = "
+                          "S4, S3, S2, S1, S_fuse), in fp32 unless --precision bf16")
     seg.add_argument("--backbone", default=None, help="CLIP id/folder overriding the checkpoint's backbone reference")
     seg.add_argument("--out", default=None, help="output folder (default: ./<image name>_segments)")
     seg.add_argument("--precision", choices=("auto", "bf16", "fp32"), default="auto",
@@ -48,6 +55,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     info.add_argument("--random-init", action="store_true", help="the paper's architecture with a random ViT-B/16 (offline)")
     info.add_argument("--backbone", default=None, help="CLIP id/folder: build the paper's model on these weights")
     info.add_argument("--variant", default="full", help="architecture variant with --random-init/--backbone")
+    info.add_argument("--config", choices=("authors",), default=None,
+                      help="authors: the authors' released CLIPU2Net on ViT-B/16, built with random weights (offline)")
     info.add_argument("--json", action="store_true", help="print one JSON object")
     info.set_defaults(func=run_model_info)
 
@@ -87,15 +96,19 @@ def run_segment(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
-    from .loading import load_model
     from .predictor import SegmentationPredictor, check_prompts, load_rgb
+    from .raw import save_raw_outputs
 
     try:
         prompts = check_prompts(args.prompt)
         rgb = load_rgb(args.image)
-        model = load_model(args.model, device=args.device, backbone=args.backbone)
-        dtype = torch.bfloat16 if inference_precision(args.precision, args.device) == "bf16" else None
-        maps = SegmentationPredictor(model, device=args.device, dtype=dtype).predict(rgb, prompts)
+        model = segment_model(args)
+        precision = "fp32" if args.raw_out and args.precision == "auto" else args.precision
+        dtype = torch.bfloat16 if inference_precision(precision, args.device) == "bf16" else None
+        output = SegmentationPredictor(model, device=args.device, dtype=dtype).logits(rgb, prompts)
+        maps = SegmentationPredictor.postprocess(output.fuse, rgb.shape[:2])
+        if args.raw_out:
+            print(save_raw_outputs(args.raw_out, output.logits, prompts))
     except USER_ERRORS as exc:
         print(f"langservo segment: error: {exc}", file=sys.stderr)
         return 2
@@ -112,12 +125,29 @@ def run_segment(args: argparse.Namespace) -> int:
     return 0
 
 
+def segment_model(args: argparse.Namespace):
+    """The model `segment` runs: --checkpoint (authors' format, CLIP from --clip or the file), else --model."""
+    from .loading import load_model
+
+    if args.checkpoint is not None:
+        if args.model is not None:
+            raise ValueError("give either --checkpoint (an authors' checkpoint file) or --model, not both")
+        from .authors_io import load_authors_checkpoint
+
+        return load_authors_checkpoint(args.checkpoint, args.clip, device=args.device)
+    return load_model(args.model, device=args.device, backbone=args.backbone, clip=args.clip)
+
+
 def describe(args: argparse.Namespace) -> dict:
     """Build/load the model the options name and return its summary (plus 'path' for a folder)."""
     from .config import CLIPU2NetConfig
     from .loading import builtin_model_dir, load_model
     from .model import CLIPU2Net
 
+    if args.config == "authors":  # the authors' released architecture, random weights, ViT-B/16 widths
+        from .authors import AuthorsCLIPU2Net
+
+        return AuthorsCLIPU2Net().parameter_summary()
     if args.random_init:
         model = CLIPU2Net.random_init(CLIPU2NetConfig(variant=args.variant))
         return model.parameter_summary()

@@ -11,6 +11,7 @@ from .config import CONFIG_NAME
 from .model import CLIPU2Net
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "builtin"
+NAMED_MODELS: tuple[str, ...] = ("paper",)  # --model NAME: the authors' released CLIPU2Net (weights cache)
 
 
 class BuiltinModelMissingError(FileNotFoundError):
@@ -23,8 +24,18 @@ def builtin_model_dir() -> Path:
 
 
 def load_model(path: str | os.PathLike[str] | None = None, device: str | torch.device = "cpu",
-               backbone: str | None = None) -> CLIPU2Net:
-    """Load a CLIPU2Net in eval mode: ``path`` (a save_pretrained folder) or, for None, the built-in model."""
+               backbone: str | None = None, clip: str | os.PathLike[str] | None = None) -> CLIPU2Net:
+    """Load a CLIPU2Net in eval mode: ``path`` (a save_pretrained folder) or, for None, the built-in model.
+
+    ``path`` may also name a released model ("paper": the authors' CLIPU2Net from the weights cache) or be
+    a folder holding the authors' architecture (``clip``: its CLIP weights when the folder has none).
+    """
+    from .authors_io import is_authors_folder, load_authors_folder, load_named_model
+
+    if path is not None and str(path) in NAMED_MODELS:
+        return load_named_model(str(path), device=device).eval()
+    if path is not None and is_authors_folder(path):
+        return load_authors_folder(path, clip=clip, device=device).eval()
     if path is None:
         if not (BUILTIN_DIR / CONFIG_NAME).is_file():
             raise BuiltinModelMissingError(

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .model import CLIPU2Net
+from .model import CLIPU2Net, CLIPU2NetOutput
 
 ImageInput = Union[str, os.PathLike, "PIL.Image.Image", np.ndarray]  # noqa: F821
 
@@ -132,14 +132,17 @@ class SegmentationPredictor:
     @torch.inference_mode()
     def predict(self, image: ImageInput, prompts: str | Sequence[str]) -> np.ndarray:
         """Saliency maps S_fuse for each prompt: float32 (K, H, W) in [0, 1] at the input image size."""
-        prompts = check_prompts(prompts)
         rgb = load_rgb(image)
-        h, w = rgb.shape[:2]
+        return self.postprocess(self.logits(rgb, prompts).fuse, rgb.shape[:2])
+
+    @torch.inference_mode()
+    def logits(self, image: ImageInput, prompts: str | Sequence[str]) -> CLIPU2NetOutput:
+        """All five maps before the sigmoid at the model's input size S: logits (K, 5, S, S)."""
+        prompts = check_prompts(prompts)
         text = self.text_embeddings(prompts)
         with self._autocast():
-            visual = self.model.encode_image(self.preprocess(rgb))
-            logits = self.model.decode(visual, text).fuse  # (K, S, S)
-        return self.postprocess(logits, (h, w))
+            visual = self.model.encode_image(self.preprocess(load_rgb(image)))
+            return self.model.decode(visual, text)
 
     @staticmethod
     def postprocess(logits: torch.Tensor, size: tuple[int, int]) -> np.ndarray:
