@@ -17,7 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "eval", help="evaluate a CLIPU2Net on PhraseCut, UMD+GT, DIS5K or the simulated dataset",
         description="Prints the paper's table for the dataset (PhraseCut/sim: mIoU, cIoU; UMD+GT: MAE, S, wF, "
                     "maxF; DIS5K: maxF, wF, MAE, S, maxE, HCE) and writes the metrics as JSON.")
-    p.add_argument("--model", default=None, help="checkpoint folder (default: the built-in model)")
+    p.add_argument("--model", default=None, help="checkpoint folder, or 'paper' for the authors' released model "
+                                                 "(default: the built-in model)")
     p.add_argument("--dataset", required=True, choices=DATASETS)
     p.add_argument("--root", required=True, help="dataset folder")
     p.add_argument("--split", default="test", help="split name (default: test)")

@@ -235,7 +235,8 @@ def _common(p: argparse.ArgumentParser, default_perception: str | None, default_
     if default_perception is not None:
         p.add_argument("--perception", choices=("model", "oracle", "classical"), default=default_perception,
                        help=f"saliency from CLIPU2Net, ground-truth masks, or KLT tracking (default {default_perception})")
-    p.add_argument("--model", metavar="DIR", help="CLIPU2Net checkpoint folder (default: the built-in model)")
+    p.add_argument("--model", metavar="DIR", help="CLIPU2Net checkpoint folder, or 'paper' for the authors' released "
+                                                  "model (`langservo weights fetch paper`; default: the built-in model)")
     p.add_argument("--dtype", choices=("bf16", "fp32"), default="fp32",
                    help="model inference precision (default fp32: the compact built-in model ran 0.85x slower under bf16 autocast here)")
     p.add_argument("--threads", type=int, metavar="N",

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from langservo.perception import ModelPerception, OraclePerception, Perception, TrackingPerception
+from langservo.weights.registry import MODELS as NAMED_MODELS, WeightsMissingError, require
 
 PERCEPTION_MODES: tuple[str, ...] = ("model", "oracle", "classical")
 DTYPES: tuple[str, ...] = ("bf16", "fp32")
@@ -68,6 +69,12 @@ def check_model_dir(model_dir: str | Path | None, dtype: str = "bf16") -> None:
     holds a config.json (the built-in model is checked when it loads)."""
     if dtype not in DTYPES:
         raise PerceptionSetupError(f"unknown dtype {dtype!r}; expected one of {', '.join(DTYPES)}")
+    if model_dir is not None and str(model_dir) in NAMED_MODELS:  # e.g. "paper": files in the weights cache
+        try:
+            require(str(model_dir))
+        except WeightsMissingError as exc:
+            raise PerceptionSetupError(str(exc)) from exc
+        return
     if model_dir is not None:
         path = Path(model_dir)
         if not path.is_dir():

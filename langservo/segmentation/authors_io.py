@@ -172,3 +172,21 @@ def load_named_model(name: str, device: str | torch.device = "cpu") -> AuthorsCL
 
     clip, decoder = require(name)
     return load_authors_checkpoint(decoder, clip, device=device)
+
+
+def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], to: str = "ours",
+            clip: str | os.PathLike[str] | None = None, include_clip: bool = True) -> Path:
+    """Authors' checkpoint file <-> our model folder. ``to``: "ours" (a folder) or "authors" (a file)."""
+    if to not in ("ours", "authors"):
+        raise ValueError(f"convert: to must be 'ours' or 'authors', not {to!r}")
+    src = Path(src)
+    if src.is_dir():
+        if not is_authors_folder(src):
+            raise ValueError(f"{src} is not a model folder of the authors' architecture (config.json has no 'authors')")
+        model = load_authors_folder(src, clip=clip)
+    else:
+        model = load_authors_checkpoint(src, clip=clip)
+    if to == "authors":
+        return write_authors_checkpoint(model, out, include_clip=include_clip)
+    clip_source = None if include_clip or clip is None else str(Path(clip).resolve()) if Path(clip).exists() else str(clip)
+    return save_authors_folder(model, out, include_clip=include_clip, source=str(src), clip_source=clip_source)

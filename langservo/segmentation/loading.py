@@ -7,11 +7,13 @@ from pathlib import Path
 
 import torch
 
+from langservo.weights.registry import MODELS
+
 from .config import CONFIG_NAME
 from .model import CLIPU2Net
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "builtin"
-NAMED_MODELS: tuple[str, ...] = ("paper",)  # --model NAME: the authors' released CLIPU2Net (weights cache)
+NAMED_MODELS: tuple[str, ...] = tuple(MODELS)  # --model NAME: e.g. "paper", the authors' released CLIPU2Net
 
 
 class BuiltinModelMissingError(FileNotFoundError):
