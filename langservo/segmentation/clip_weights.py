@@ -27,6 +27,10 @@ _STORAGE_DTYPES = {
 }
 
 
+_JIT_CONTAINERS = {**{f"build_{t}list": list for t in ("int", "float", "double", "bool", "tensor")},
+                   "restore_type_tag": lambda value, _type=None: value}
+
+
 class _Record:
     """Stands in for a TorchScript class (``__torch__.*``): keeps the attributes it is built with."""
 
@@ -59,6 +63,8 @@ class _TensorOnlyUnpickler(pickle.Unpickler):
             return _STORAGE_DTYPES[name]
         if module == "collections" and name == "OrderedDict":
             return OrderedDict
+        if module == "torch.jit._pickle" and name in _JIT_CONTAINERS:  # typed lists / tags: the plain value
+            return _JIT_CONTAINERS[name]
         if module.startswith("__torch__"):
             return self._records.setdefault(f"{module}.{name}", type(name, (_Record,), {}))
         raise pickle.UnpicklingError(f"refusing to load {module}.{name} from a TorchScript archive (only tensors are read)")
@@ -163,6 +169,16 @@ def to_openai_names(sd: Mapping[str, torch.Tensor], where: str) -> dict[str, tor
     return {k: v for k, v in sd.items() if not k.endswith(".attn_mask")}  # JIT archives keep the causal mask
 
 
+def clip_tensors_only(sd: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The tensors an OpenAICLIP of this architecture holds: a TorchScript archive also keeps attributes
+    that are no weights (attention masks, input_resolution / context_length / vocab_size)."""
+    from .openai_clip import CLIPArch, OpenAICLIP
+
+    with torch.device("meta"):
+        names = set(OpenAICLIP(CLIPArch.from_state_dict(sd)).state_dict())
+    return {k: v for k, v in sd.items() if k in names}
+
+
 def read_state_file(path: str | os.PathLike[str]) -> dict[str, torch.Tensor]:
     """A plain state_dict from .safetensors or a torch.save file (``weights_only``); nested under
     "state_dict"/"model" is accepted. Raises ValueError for anything else."""
@@ -192,7 +208,7 @@ def load_clip_state(source: str | os.PathLike[str]) -> dict[str, torch.Tensor]:
         return hf_to_openai(_hf_state(str(path)))
     if path.is_file():
         if is_torchscript(path):
-            return to_openai_names(read_torchscript_tensors(path), str(path))
+            return clip_tensors_only(to_openai_names(read_torchscript_tensors(path), str(path)))
         return to_openai_names(read_state_file(path), str(path))
     if re.fullmatch(r"[\w.-]+/[\w.-]+", str(source)) and not str(source).startswith((".", "/")):
         return hf_to_openai(_hf_state(str(source)))
