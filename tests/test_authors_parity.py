@@ -18,8 +18,11 @@ REPO = Path(__file__).resolve().parents[1]
 FIXTURE = Path(os.environ.get("LANGSERVO_AUTHORS_FIXTURE", REPO.parent / "shared" / "fixtures" / "authors-format"))
 TOL_OUT, TOL_IN = 1e-4, 1e-5
 
-pytestmark = pytest.mark.skipif(not (FIXTURE / "expected.safetensors").is_file(),
-                                reason=f"authors' parity fixture not found at {FIXTURE} (set LANGSERVO_AUTHORS_FIXTURE)")
+pytestmark = [
+    pytest.mark.usefixtures("one_torch_thread"),
+    pytest.mark.skipif(not (FIXTURE / "expected.safetensors").is_file(),
+                       reason=f"authors' parity fixture not found at {FIXTURE} (set LANGSERVO_AUTHORS_FIXTURE)"),
+]
 
 
 def _max_diff(a: torch.Tensor, b: torch.Tensor) -> float:

@@ -14,6 +14,8 @@ from langservo.segmentation.openai_clip import CLIPArch, OpenAICLIP, build_opena
 ARCH = CLIPArch(embed_dim=64, image_resolution=64, vision_layers=3, vision_width=64, vision_patch_size=16,
                 context_length=77, vocab_size=300, text_width=64, text_layers=2)
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 
 def _ids(vocab: int) -> torch.Tensor:
     """Two prompts in OpenAI's form: start id, words, end id (the largest id), zero padding."""

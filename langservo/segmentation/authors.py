@@ -164,6 +164,7 @@ class AuthorsCLIPU2Net(nn.Module):
         self.saliency = MiniU2Net(cfg.n_channels, cfg.mid_channels, cfg.clip.vision_patch_size)
         self._tokenizer = tokenizer
         self.backbone_source = "random"  # "openai" once CLIP weights are loaded, "checkpoint" from a full file
+        self.clip_source: str | None = None  # the CLIP file/folder/id the weights came from, when not a checkpoint
 
     # --- text -------------------------------------------------------------------------------
     @property
@@ -258,6 +259,17 @@ class AuthorsCLIPU2Net(nn.Module):
     def decoder_state_dict(self) -> dict[str, torch.Tensor]:
         """The authors' checkpoint: every tensor but the ``clip.`` ones, in their file order."""
         return {k: v for k, v in self.state_dict().items() if not k.startswith(CLIP_PREFIX)}
+
+    def save_pretrained(self, directory: Any, self_contained: bool | None = None) -> Any:
+        """Our model folder (see authors_io.save_authors_folder). CLIP is stored when it has no source to
+        be re-read from (or ``self_contained`` is True and no source is known); else the folder names
+        ``clip_source``, which keeps a ViT-B/16 model folder at the decoder's 6.7 MB."""
+        from .authors_io import save_authors_folder
+
+        if self_contained is False and self.clip_source is None:
+            raise ValueError("this model's CLIP weights have no source file to reference: save it self-contained")
+        include = self.clip_source is None
+        return save_authors_folder(self, directory, include_clip=include, clip_source=self.clip_source)
 
     def parameter_summary(self) -> dict[str, Any]:
         trainable = sum(p.numel() for p in self.parameters() if p.requires_grad)

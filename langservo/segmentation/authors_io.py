@@ -52,9 +52,10 @@ def build_authors_model(decoder: dict[str, torch.Tensor], clip_state: dict[str, 
 
 
 def load_authors_checkpoint(checkpoint: str | os.PathLike[str], clip: str | os.PathLike[str] | None = None,
-                            device: str | torch.device = "cpu") -> AuthorsCLIPU2Net:
+                            device: str | torch.device = "cpu", image_size: int | None = None) -> AuthorsCLIPU2Net:
     """The authors' model from their checkpoint file; CLIP from ``clip`` (any source load_clip_state reads)
-    or, when None, from the checkpoint's own ``clip.`` tensors."""
+    or, when None, from the checkpoint's own ``clip.`` tensors. ``image_size``: the input side (None: their
+    336, which their checkpoint does not record)."""
     decoder, clip_in_file = split_clip(read_state_file(checkpoint))
     if clip is not None:
         clip_state = load_clip_state(clip)
@@ -64,9 +65,19 @@ def load_authors_checkpoint(checkpoint: str | os.PathLike[str], clip: str | os.P
         raise CLIPWeightsMissingError(
             f"{checkpoint} holds the decoder only (no clip.* tensors): give the CLIP weights too, e.g. "
             "--clip ViT-B-16.pt (OpenAI's file; `langservo weights fetch paper` downloads it)")
-    model = build_authors_model(decoder, clip_state, where=str(checkpoint))
+    cfg = None
+    if image_size is not None:
+        cfg = AuthorsConfig.from_checkpoint(decoder, CLIPArch.from_state_dict(clip_state), image_size=image_size)
+    model = build_authors_model(decoder, clip_state, cfg, where=str(checkpoint))
     model.backbone_source = "checkpoint" if clip is None else "openai"
+    model.clip_source = None if clip is None else _source_name(clip)
     return model.to(device)
+
+
+def _source_name(clip: str | os.PathLike[str]) -> str:
+    """A CLIP source as a folder can name it later: an absolute path for a file/folder, else the hub id."""
+    path = Path(os.path.expanduser(str(clip)))
+    return str(path.resolve()) if path.exists() else str(clip)
 
 
 def _save_atomic(save: Any, path: Path) -> Path:
@@ -84,9 +95,17 @@ def _save_atomic(save: Any, path: Path) -> Path:
     return path
 
 
+def _compact(name: str, t: torch.Tensor) -> torch.Tensor:
+    """CLIP tensors in float16 where that is exact (OpenAI's weights are float16), everything else float32."""
+    t = t.detach().float().contiguous().cpu()
+    if name.startswith("clip.") and torch.equal(t.half().float(), t):
+        return t.half()
+    return t
+
+
 def _state(model: AuthorsCLIPU2Net, include_clip: bool) -> dict[str, torch.Tensor]:
     state = model.state_dict() if include_clip else model.decoder_state_dict()
-    return {k: v.detach().float().contiguous().cpu() for k, v in state.items()}
+    return {k: _compact(k, v) for k, v in state.items()}
 
 
 def write_authors_checkpoint(model: AuthorsCLIPU2Net, path: str | os.PathLike[str], include_clip: bool = False) -> Path:
@@ -162,6 +181,7 @@ def load_authors_folder(directory: str | os.PathLike[str], clip: str | os.PathLi
     clip_state = load_clip_state(source) if source is not None else to_openai_names(clip_in_file, str(directory))
     model = build_authors_model(decoder, clip_state, cfg, where=str(directory / WEIGHTS_NAME))
     model.backbone_source = "checkpoint" if source is None else "openai"
+    model.clip_source = None if source is None else _source_name(source)
     return model.to(device)
 
 
@@ -175,7 +195,7 @@ def load_named_model(name: str, device: str | torch.device = "cpu") -> AuthorsCL
 
 
 def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], to: str = "ours",
-            clip: str | os.PathLike[str] | None = None, include_clip: bool = True) -> Path:
+            clip: str | os.PathLike[str] | None = None, include_clip: bool = True, image_size: int | None = None) -> Path:
     """Authors' checkpoint file <-> our model folder. ``to``: "ours" (a folder) or "authors" (a file)."""
     if to not in ("ours", "authors"):
         raise ValueError(f"convert: to must be 'ours' or 'authors', not {to!r}")
@@ -185,8 +205,11 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], to: str = 
             raise ValueError(f"{src} is not a model folder of the authors' architecture (config.json has no 'authors')")
         model = load_authors_folder(src, clip=clip)
     else:
-        model = load_authors_checkpoint(src, clip=clip)
+        model = load_authors_checkpoint(src, clip=clip, image_size=image_size)
     if to == "authors":
         return write_authors_checkpoint(model, out, include_clip=include_clip)
-    clip_source = None if include_clip or clip is None else str(Path(clip).resolve()) if Path(clip).exists() else str(clip)
+    if not include_clip and model.clip_source is None:
+        raise ValueError(f"{src} brings its own CLIP weights and no --clip source was given: a folder without CLIP "
+                         "could not be loaded again; drop --no-clip or give --clip FILE")
+    clip_source = None if include_clip else model.clip_source
     return save_authors_folder(model, out, include_clip=include_clip, source=str(src), clip_source=clip_source)

@@ -35,6 +35,14 @@ def build_model(spec: ModelSpec, corpus: Iterable[str] | None = None, work_dir: 
         else:
             tokenizer = build_clip_tokenizer(list(corpus), tokenizer_dir, vocab_size=spec.tokenizer_vocab_size)
 
+    if spec.pretrained is not None and _authors_model(spec.pretrained):
+        # "paper" or a folder of the authors' architecture: fine-tune its decoder, CLIP stays frozen.
+        from langservo.segmentation import load_model
+
+        if tokenizer is not None or spec.freeze_backbone is False:
+            raise ValueError("the authors' CLIPU2Net trains its decoder on OpenAI's frozen CLIP and tokenizer: "
+                             "leave out build_tokenizer and freeze_backbone: false")
+        return load_model(spec.pretrained)
     if spec.pretrained is not None:
         model = CLIPU2Net.from_pretrained(spec.pretrained)
         if tokenizer is not None:
@@ -67,3 +75,10 @@ def build_model(spec: ModelSpec, corpus: Iterable[str] | None = None, work_dir: 
     if cfg.clip_config is not None:
         return CLIPU2Net.random_init(cfg, tokenizer=tokenizer)
     return CLIPU2Net(cfg, tokenizer=tokenizer)
+
+
+def _authors_model(pretrained: str) -> bool:
+    from langservo.segmentation.authors_io import is_authors_folder
+    from langservo.segmentation.loading import NAMED_MODELS
+
+    return pretrained in NAMED_MODELS or is_authors_folder(pretrained)
