@@ -86,6 +86,7 @@ def test_mismatched_checkpoint_names_the_tensors(files, tmp_path):
 
 
 def test_training_starts_from_an_authors_folder(files, tmp_path):
+    from langservo.segmentation import load_model
     from langservo.segmentation.authors_io import convert
     from langservo.training.config import ModelSpec
     from langservo.training.loop import ReferringForward
@@ -102,5 +103,13 @@ def test_training_starts_from_an_authors_folder(files, tmp_path):
     loss = clipu2net_loss(logits, (torch.rand(1, 1, S, S) > 0.5).float(), LossConfig()).total
     loss.backward()
     assert model.proj["x_z"].weight.grad is not None and model.clip.visual.conv1.weight.grad is None
-    saved = model.save_pretrained(tmp_path / "after")
-    assert (saved / "model.safetensors").stat().st_size < 5e6  # decoder only: CLIP is referenced
+    from langservo.training.config import EvalSpec, TrainConfig
+    from langservo.training.export import export_model
+
+    config = TrainConfig(model=ModelSpec(pretrained=str(folder)), evaluation=EvalSpec(split=None))
+    export_model(model.eval(), config, tmp_path / "after", {"step": 1, "final_loss": float(loss.detach())})
+    assert (tmp_path / "after" / "model.safetensors").stat().st_size < 5e6  # decoder only: CLIP is referenced
+    card = (tmp_path / "after" / "MODEL_CARD.md").read_text()
+    assert "authors' CLIPU2Net" in card and "## Fine-tuning" in card and str(folder) in card
+    reloaded = load_model(tmp_path / "after")
+    assert torch.equal(reloaded.proj["x_z"].weight, model.proj["x_z"].weight)

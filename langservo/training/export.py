@@ -93,8 +93,26 @@ def export_model(model: Any, config: TrainConfig, dest: str | Path, train_info: 
     if size_mb > MAX_MB:
         raise ValueError(f"exported model folder is {size_mb:.1f} MB, above the {MAX_MB} MB limit")
     write_text_atomic(dest / "metrics.json", json.dumps(metrics, indent=2, sort_keys=True) + "\n")
-    write_text_atomic(dest / "MODEL_CARD.md", model_card(model, config, metrics))
+    if model.config.decoder == "authors":  # the authors' architecture: its own card, plus this training
+        card = (dest / "MODEL_CARD.md").read_text() + authors_training_lines(config, metrics)
+    else:
+        card = model_card(model, config, metrics)
+    write_text_atomic(dest / "MODEL_CARD.md", card)
     return metrics
+
+
+def authors_training_lines(config: TrainConfig, metrics: dict[str, Any]) -> str:
+    """The fine-tuning section appended to the card of a model of the authors' architecture."""
+    lines = [
+        "", "## Fine-tuning (langservo train)", "",
+        f"- started from `{config.model.pretrained}`; CLIP frozen, decoder trained",
+        f"- data: {_data_line(config.data)}, split `{config.data.split}`",
+        f"- {metrics.get('train_step')} steps of {_batch_line(config)}, AdamW lr {config.lr}; final training loss "
+        f"{_fmt(metrics, 'train_final_loss', '{:.4f}')}",
+        f"- test mIoU {_fmt(metrics, 'test_miou')}, cIoU {_fmt(metrics, 'test_ciou')} (threshold {config.evaluation.threshold})",
+        "",
+    ]
+    return "\n".join(lines)
 
 
 def parent_training(config: TrainConfig) -> dict[str, Any] | None:
