@@ -9,6 +9,7 @@ import json
 import os
 import tempfile
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 
@@ -40,3 +41,19 @@ def _jsonable(value: Any) -> Any:
 def write_json_atomic(path: Path | str, data: Any, sort_keys: bool = False) -> Path:
     """Write `data` as indented JSON (numpy values converted) to `path`; returns the path."""
     return write_text_atomic(path, json.dumps(data, indent=2, sort_keys=sort_keys, default=_jsonable) + "\n")
+
+
+def write_atomic_with(path: Path | str, save: Callable[[str], Any]) -> Path:
+    """Atomically write what ``save(tmp_path)`` writes (e.g. torch.save, safetensors' save_file) to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        save(tmp)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

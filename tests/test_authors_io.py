@@ -113,3 +113,14 @@ def test_training_starts_from_an_authors_folder(files, tmp_path):
     assert "authors' CLIPU2Net" in card and "## Fine-tuning" in card and str(folder) in card
     reloaded = load_model(tmp_path / "after")
     assert torch.equal(reloaded.proj["x_z"].weight, model.proj["x_z"].weight)
+
+
+def test_model_info_authors_config_counts_the_released_model(capsys):
+    import json
+
+    from langservo.cli import main
+
+    assert main(["model-info", "--config", "authors", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["trainable_params"] == 1_687_113 and summary["trainable_mb"] == 6.748
+    assert summary["backbone_frozen"] and summary["image_size"] == 336

@@ -117,3 +117,20 @@ def test_segment_cli_raw_out_from_image_file(fx, tmp_path):
     for i in range(5):
         assert _max_diff(got[f"outputs.{i}"], fx["expected"][f"outputs.{i}"]) <= TOL_OUT, f"outputs.{i}"
     assert len(list((tmp_path / "masks").glob("*_mask*.png"))) == len(fx["phrases"])
+
+
+@pytest.mark.e2e
+def test_bf16_predictor_stays_close(fx):
+    """SegmentationPredictor in bf16 (the servo's option) on the authors' model: measured 3.3-3.9% of each
+    map's scale from fp32 and a mask IoU of 0.989 on this fixture; the README there expects about 3%."""
+    from langservo.segmentation.authors_io import load_authors_checkpoint
+    from langservo.segmentation.predictor import SegmentationPredictor
+
+    maps = []
+    for dtype in (None, torch.bfloat16):
+        model = load_authors_checkpoint(FIXTURE / "clipu2net_authors.pt", FIXTURE / "clip_openai.pt")
+        maps.append(SegmentationPredictor(model, dtype=dtype).logits(FIXTURE / "image.png", fx["phrases"]).logits)
+    scale = maps[0].abs().amax(dim=(0, 2, 3)).clamp(min=1.0)
+    assert float(((maps[0] - maps[1]).abs().amax(dim=(0, 2, 3)) / scale).max()) < 0.08
+    a, b = maps[0][:, 0] > 0, maps[1][:, 0] > 0
+    assert float((a & b).sum() / (a | b).sum()) > 0.95

@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from langservo.atomic import write_text_atomic
+from langservo.atomic import write_atomic_with, write_text_atomic
 
 from .authors import AuthorsCLIPU2Net, AuthorsConfig, split_clip
 from .checkpoint import check_state_dict
@@ -80,21 +79,6 @@ def _source_name(clip: str | os.PathLike[str]) -> str:
     return str(path.resolve()) if path.exists() else str(clip)
 
 
-def _save_atomic(save: Any, path: Path) -> Path:
-    """Run ``save(tmp_path)`` then rename onto ``path`` (no half-written file is ever visible)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        save(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def _compact(name: str, t: torch.Tensor) -> torch.Tensor:
     """CLIP tensors in float16 where that is exact (OpenAI's weights are float16), everything else float32."""
     t = t.detach().float().contiguous().cpu()
@@ -116,8 +100,8 @@ def write_authors_checkpoint(model: AuthorsCLIPU2Net, path: str | os.PathLike[st
     if path.suffix == ".safetensors":
         from safetensors.torch import save_file
 
-        return _save_atomic(lambda tmp: save_file(state, tmp), path)
-    return _save_atomic(lambda tmp: torch.save(state, tmp), path)
+        return write_atomic_with(path, lambda tmp: save_file(state, tmp))
+    return write_atomic_with(path, lambda tmp: torch.save(state, tmp))
 
 
 MODEL_CARD = """# CLIPU2Net (the authors' released architecture)
@@ -142,7 +126,7 @@ def save_authors_folder(model: AuthorsCLIPU2Net, directory: str | os.PathLike[st
 
     directory = Path(directory)
     state = _state(model, include_clip)
-    _save_atomic(lambda tmp: save_file(state, tmp, metadata={"format": FOLDER_FORMAT}), directory / WEIGHTS_NAME)
+    write_atomic_with(directory / WEIGHTS_NAME, lambda tmp: save_file(state, tmp, metadata={"format": FOLDER_FORMAT}))
     cfg, summary = model.config, model.parameter_summary()
     extra = {"format": FOLDER_FORMAT, "authors": cfg.to_dict(), "clip_stored": include_clip,
              "clip_source": None if include_clip else clip_source, "summary": summary}

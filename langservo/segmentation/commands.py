@@ -135,6 +135,12 @@ def segment_model(args: argparse.Namespace):
         from .authors_io import load_authors_checkpoint
 
         return load_authors_checkpoint(args.checkpoint, args.clip, device=args.device)
+    if args.clip is not None:
+        from .authors_io import is_authors_folder
+
+        if args.model is None or not is_authors_folder(args.model):
+            raise ValueError("--clip gives the CLIP weights of --checkpoint FILE or of a model folder of the authors' "
+                             "architecture; this model brings its own")
     return load_model(args.model, device=args.device, backbone=args.backbone, clip=args.clip)
 
 
@@ -144,10 +150,13 @@ def describe(args: argparse.Namespace) -> dict:
     from .loading import builtin_model_dir, load_model
     from .model import CLIPU2Net
 
-    if args.config == "authors":  # the authors' released architecture, random weights, ViT-B/16 widths
+    if args.config == "authors":  # the authors' released architecture on ViT-B/16, counted without weights
+        import torch
+
         from .authors import AuthorsCLIPU2Net
 
-        return AuthorsCLIPU2Net().parameter_summary()
+        with torch.device("meta"):  # shapes only: no 150 M random CLIP values to draw
+            return AuthorsCLIPU2Net().parameter_summary()
     if args.random_init:
         model = CLIPU2Net.random_init(CLIPU2NetConfig(variant=args.variant))
         return model.parameter_summary()

@@ -221,8 +221,13 @@ class OpenAICLIP(nn.Module):
         self.register_buffer("causal_mask", causal, persistent=False)
 
     def cast_(self, dtype: torch.dtype) -> "OpenAICLIP":
-        """Store the weights in ``dtype`` in place (LayerNorms still compute in float32)."""
-        return self.to(dtype)
+        """Store the weights in ``dtype`` in place, the LayerNorms' in float32 (they compute in float32,
+        as in OpenAI's fp16 model)."""
+        self.to(dtype)
+        for module in self.modules():
+            if isinstance(module, nn.LayerNorm):
+                module.float()
+        return self
 
     def encode_text(self, input_ids: torch.Tensor) -> torch.Tensor:
         """(K, context_length) ids -> (K, embed_dim): ln_final at the end-of-text token (the largest id),

@@ -132,6 +132,7 @@ class SegmentationPredictor:
     @torch.inference_mode()
     def predict(self, image: ImageInput, prompts: str | Sequence[str]) -> np.ndarray:
         """Saliency maps S_fuse for each prompt: float32 (K, H, W) in [0, 1] at the input image size."""
+        prompts = check_prompts(prompts)
         rgb = load_rgb(image)
         return self.postprocess(self.logits(rgb, prompts).fuse, rgb.shape[:2])
 

@@ -21,18 +21,11 @@ def raw_outputs(logits: torch.Tensor) -> dict[str, torch.Tensor]:
 def save_raw_outputs(path: str | os.PathLike[str], logits: torch.Tensor, prompts: list[str]) -> Path:
     """Write raw_outputs(logits) as safetensors atomically (the prompts go into the metadata)."""
     import json
-    import tempfile
 
     from safetensors.torch import save_file
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        save_file(raw_outputs(logits), tmp, metadata={"prompts": json.dumps(prompts), "order": "S4,S3,S2,S1,S_fuse"})
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    from langservo.atomic import write_atomic_with
+
+    tensors = raw_outputs(logits)
+    meta = {"prompts": json.dumps(prompts), "order": "S4,S3,S2,S1,S_fuse"}
+    return write_atomic_with(path, lambda tmp: save_file(tensors, tmp, metadata=meta))
