@@ -124,3 +124,31 @@ def test_model_info_authors_config_counts_the_released_model(capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["trainable_params"] == 1_687_113 and summary["trainable_mb"] == 6.748
     assert summary["backbone_frozen"] and summary["image_size"] == 336
+
+
+@pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning", "ignore::DeprecationWarning")
+def test_paper_model_from_the_weights_cache(files, tmp_path, monkeypatch):
+    """--model paper end to end on stand-in files: a TorchScript ViT-B-16.pt (as OpenAI serves it) and a
+    decoder checkpoint under the released names; the servo's predictor loads it like any model."""
+    import shutil
+
+    import numpy as np
+
+    from langservo.pipeline.frontends import load_predictor
+    from langservo.segmentation.authors_io import load_authors_checkpoint
+    from langservo.segmentation.openai_clip import build_openai_clip
+    from langservo.segmentation.predictor import SegmentationPredictor
+    from langservo.weights.registry import AUTHORS_DECODER, OPENAI_VIT_B16
+
+    monkeypatch.setenv("LANGSERVO_WEIGHTS", str(tmp_path))
+    clip = build_openai_clip(torch.load(files / "clip.pt", weights_only=True))
+    ids = torch.zeros(1, 77, dtype=torch.long)
+    ids[0, :2] = torch.tensor([49406, 49407])
+    torch.jit.trace_module(clip, {"encode_text": (ids,)}).save(str(tmp_path / OPENAI_VIT_B16.name))
+    shutil.copy(files / "decoder.pt", tmp_path / AUTHORS_DECODER.name)
+
+    rgb = np.random.default_rng(0).integers(0, 255, (60, 80, 3), dtype=np.uint8)
+    maps = load_predictor("paper", dtype="fp32").predict(rgb, ["the lemon"])
+    assert maps.shape == (1, 60, 80) and 0.0 <= maps.min() and maps.max() <= 1.0
+    plain = load_authors_checkpoint(files / "decoder.pt", files / "clip.pt")
+    assert np.array_equal(SegmentationPredictor(plain).predict(rgb, ["the lemon"]), maps)
