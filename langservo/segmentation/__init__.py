@@ -13,6 +13,9 @@ from langservo.lazy import lazy_exports
 
 # public name -> submodule that defines it
 _EXPORTS: dict[str, str] = {
+    "AuthorsCLIPU2Net": "authors",
+    "AuthorsConfig": "authors",
+    "load_authors_checkpoint": "authors_io",
     "BackboneNotFoundError": "backbone",
     "CLIPBackbone": "backbone",
     "VisualFeatures": "backbone",
@@ -34,6 +37,8 @@ _EXPORTS: dict[str, str] = {
 __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:  # static analysers and IDEs see the real names
+    from .authors import AuthorsCLIPU2Net, AuthorsConfig
+    from .authors_io import load_authors_checkpoint
     from .backbone import BackboneNotFoundError, CLIPBackbone, VisualFeatures
     from .config import DEFAULT_BACKBONE, VARIANTS, VIT_B16_CLIP_CONFIG, CLIPU2NetConfig
     from .fusion import MaskedFusion, fusion_attention_mask

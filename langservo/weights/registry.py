@@ -22,7 +22,7 @@ OPENAI_VIT_B16 = WeightFile(
     url="https://openaipublic.azureedge.net/clip/models/"
         "5806e77cd80f8b59890b7e101eabd078d9fb84e6937f9e85e4ecb61988df416f/ViT-B-16.pt",
     sha256="5806e77cd80f8b59890b7e101eabd078d9fb84e6937f9e85e4ecb61988df416f",  # OpenAI puts it in the URL
-    what="OpenAI CLIP ViT-B/16 (TorchScript archive, 335 MB)",
+    what="OpenAI CLIP ViT-B/16 (TorchScript archive, about 350 MB)",
 )
 AUTHORS_DECODER = WeightFile(
     name="clipu2net-rd64-fine-ViT-B-16.pt",
