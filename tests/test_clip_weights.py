@@ -40,7 +40,7 @@ def test_architecture_from_shapes_and_state_roundtrip(tmp_path):
         assert loaded.text_projection.dtype == torch.float32
 
 
-@pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
+@pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning", "ignore::DeprecationWarning")
 def test_torchscript_archive_read_without_running_code(tmp_path):
     torch.manual_seed(1)
     model = OpenAICLIP(ARCH).eval()
