@@ -152,3 +152,23 @@ def test_paper_model_from_the_weights_cache(files, tmp_path, monkeypatch):
     assert maps.shape == (1, 60, 80) and 0.0 <= maps.min() and maps.max() <= 1.0
     plain = load_authors_checkpoint(files / "decoder.pt", files / "clip.pt")
     assert np.array_equal(SegmentationPredictor(plain).predict(rgb, ["the lemon"]), maps)
+
+
+def test_raw_outputs_use_the_authors_order():
+    from langservo.segmentation.raw import raw_outputs
+
+    logits = torch.arange(2 * 5 * 4, dtype=torch.float32).reshape(2, 5, 2, 2)  # channels [S_fuse, S1..S4]
+    raw = raw_outputs(logits)
+    assert list(raw) == [f"outputs.{i}" for i in range(5)]
+    for i, channel in enumerate((4, 3, 2, 1, 0)):  # outputs.0..4 = S4, S3, S2, S1, S_fuse
+        assert torch.equal(raw[f"outputs.{i}"], logits[:, channel:channel + 1])
+
+
+def test_segment_refuses_clip_for_a_model_with_its_own(tmp_path, capsys):
+    from PIL import Image
+
+    from langservo.cli import main
+
+    Image.new("RGB", (16, 16)).save(tmp_path / "p.png")
+    assert main(["segment", str(tmp_path / "p.png"), "--prompt", "x", "--clip", "ViT-B-16.pt"]) == 2
+    assert "--clip" in capsys.readouterr().err
