@@ -19,7 +19,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Prints the paper's table for the dataset (PhraseCut/sim/coco/labelme: mIoU, cIoU and the part "
                     "metrics; UMD+GT: MAE, S, wF, maxF; DIS5K: maxF, wF, MAE, S, maxE, HCE) and writes the metrics "
                     "as JSON.")
-    p.add_argument("--model", default=None, help="checkpoint folder (default: the built-in model)")
+    p.add_argument("--model", default=None, help="checkpoint folder, or 'paper' for the authors' released model "
+                                                 "(default: the built-in model)")
     p.add_argument("--dataset", required=True, choices=DATASETS)
     p.add_argument("--root", required=True, help="dataset folder (coco: the images folder)")
     p.add_argument("--annotations", default=None, help="coco: the instances.json file")
