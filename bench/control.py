@@ -6,7 +6,13 @@ rotation, up to 30% of the image off centre (see langservo.control.scenarios). T
 with UIBVS (clean, and with 1 px noise + 10% dropped frames), waypoint mode, and calibrated IBVS;
 UIBVS also runs in joint space on a 3R planar arm with a downward camera (arm_* keys).
 
-    python bench/control.py [--starts 200] [--seed 0] [--json]
+The classical four-point task (four_point key): a 6-DoF camera, four points of a 20 cm square at
+50 cm, 336 px image with f = 300 px, eight pixel errors within 2 px, starts within +-5 cm and +-12 deg
+per axis of the goal pose, with 0, 1 and 2 px Gaussian noise on every coordinate. Default UIBVSConfig,
+the features kept in view (`ImageWindow`); `--four-point-baseline` also runs it as before noise
+handling (noise=None, no window). "true_max_error_px" is the noise-free error where a run ended.
+
+    python bench/control.py [--starts 200] [--seed 0] [--json] [--four-point-only] [--four-point-baseline]
 """
 
 from __future__ import annotations
@@ -20,10 +26,21 @@ from collections.abc import Callable
 
 import numpy as np
 
-from langservo.control import CalibratedIBVS, ServoResult, UIBVS, UIBVSConfig, WaypointServo
+from langservo.control import CalibratedIBVS, ImageWindow, ServoResult, UIBVS, UIBVSConfig, WaypointServo
 from langservo.control.config import IBVSConfig, WaypointConfig
-from langservo.control.plant import FreeFlyingCameraPlant, segment_ibvs_measure, segment_measure
-from langservo.control.scenarios import SegmentStartConfig, random_arm_plant, random_segment_plant
+from langservo.control.plant import (
+    FreeFlyingCameraPlant,
+    point_errors_measure,
+    segment_ibvs_measure,
+    segment_measure,
+)
+from langservo.control.scenarios import (
+    FourPointStartConfig,
+    SegmentStartConfig,
+    random_arm_plant,
+    random_four_point_plant,
+    random_segment_plant,
+)
 
 TOLERANCE = np.array([1.0, 1.0, 0.01])  # px, px, sine
 
@@ -74,14 +91,89 @@ def run_arm_starts(starts: int, seed: int) -> dict:
     }
 
 
+FOUR_POINT_TOLERANCE_PX = 2.0
+FOUR_POINT_NOISE_PX = (0.0, 1.0, 2.0)
+
+
+def _failure(result: ServoResult, plant: FreeFlyingCameraPlant) -> str:
+    """The failure reason; a plain "target_lost" says what the plant saw (dropped, left_view, behind)."""
+    reason = str(result.reason)
+    return f"target_lost ({plant.last_miss})" if reason == "target_lost" else reason
+
+
+def run_four_point(starts: int, seed: int, noise_px: float, config: UIBVSConfig, keep_in_view: bool) -> dict:
+    """UIBVS on the four-point task from `starts` random starts; converged %, median steps, reasons."""
+    scenario = FourPointStartConfig()
+    goal = scenario.goal_pixels()
+    tolerance = np.full(goal.size, FOUR_POINT_TOLERANCE_PX)
+    window = ImageWindow.for_points(goal, scenario.image_size, scenario.image_size) if keep_in_view else None
+    results, true_errors, failures = [], [], Counter()
+    for i in range(starts):
+        plant = random_four_point_plant(np.random.default_rng(seed + i), scenario, noise_px=noise_px,
+                                        noise_rng=np.random.default_rng(20_000 + seed + i))
+        result = UIBVS(config).run(plant, point_errors_measure(plant, goal), tolerance, view=window)
+        results.append(result)
+        if not result.converged:
+            failures[_failure(result, plant)] += 1
+            continue
+        px = plant.true_projections()
+        true_errors.append(float(np.max(np.abs(px.reshape(-1) - goal))) if px is not None else float("inf"))
+    steps = [r.iterations for r in results if r.converged]
+    return {
+        "noise_px": noise_px,
+        "rate": len(steps) / starts,
+        "median_steps": float(np.median(steps)) if steps else float("nan"),
+        "settled": sum(r.reason == "settled" for r in results),
+        "failures": dict(failures),
+        "true_max_error_px": {"median": float(np.median(true_errors)) if true_errors else float("nan"),
+                              "max": float(np.max(true_errors)) if true_errors else float("nan")},
+        "median_exploration_moves": float(np.median([r.exploration_moves for r in results])),
+    }
+
+
+def four_point_section(starts: int, seed: int, baseline: bool) -> dict:
+    """The four-point task at each noise level; with `baseline`, also as before noise handling."""
+    out = {"tolerance_px": FOUR_POINT_TOLERANCE_PX,
+           "runs": [run_four_point(starts, seed, n, UIBVSConfig(), True) for n in FOUR_POINT_NOISE_PX]}
+    if baseline:
+        out["baseline"] = [run_four_point(starts, seed, n, UIBVSConfig(noise=None), False)
+                           for n in FOUR_POINT_NOISE_PX]
+    clean, one = out["runs"][0]["median_steps"], out["runs"][1]["median_steps"]
+    out["steps_1px_over_clean"] = one / clean if clean == clean and clean > 0 else float("nan")
+    return out
+
+
+def print_four_point(section: dict) -> None:
+    for name in ("runs", "baseline"):
+        for run in section.get(name, []):
+            label = "four-point" if name == "runs" else "4pt baseline"
+            err = run["true_max_error_px"]
+            print(f"{label} {run['noise_px']:.0f} px: {run['rate']:.1%} converged ({run['settled']} settled), median "
+                  f"{run['median_steps']:.0f} steps, true error median {err['median']:.2f} / max {err['max']:.2f} px;"
+                  f" failures {run['failures']}")
+    print(f"four-point median steps 1 px / 0 px: {section['steps_1px_over_clean']:.2f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--starts", type=int, default=200, help="number of random starts (default 200)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--four-point-only", action="store_true", help="run only the four-point task")
+    parser.add_argument("--four-point-baseline", action="store_true",
+                        help="also run the four-point task without noise handling and view keeping")
     args = parser.parse_args(argv)
     if args.starts < 1:
         parser.error("--starts must be >= 1")
+    t0 = time.perf_counter()
+    four = four_point_section(args.starts, args.seed, args.four_point_baseline)
+    if args.four_point_only:
+        four["seconds"] = round(time.perf_counter() - t0, 1)
+        if args.json:
+            print(json.dumps({"starts": args.starts, "four_point": four}))
+        else:
+            print_four_point(four)
+        return 0
 
     def uibvs(plant, sc):
         return UIBVS(UIBVSConfig()).run(plant, segment_measure(plant, sc.goal_point(plant.intrinsics)), TOLERANCE)
@@ -94,7 +186,6 @@ def main(argv: list[str] | None = None) -> int:
         return CalibratedIBVS(IBVSConfig()).run(plant, segment_ibvs_measure(plant, sc.goal_point(plant.intrinsics)),
                                                 TOLERANCE)
 
-    t0 = time.perf_counter()
     clean = run_starts(args.starts, args.seed, uibvs)
     noisy = run_starts(args.starts, args.seed, uibvs, noise_px=1.0, drop_rate=0.1)
     way = run_starts(args.starts, args.seed, waypoint)
@@ -119,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
         "limit_violations": clean["limit_violations"] + noisy["limit_violations"] + way["limit_violations"]
         + base["limit_violations"],
         "tolerance": {"p2p_px": 1.0, "par_sine": 0.01},
+        "four_point": four,
         "seconds": round(time.perf_counter() - t0, 1),
     }
     if args.json:
@@ -136,6 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"planar arm    : {out['arm_convergence_rate']:.1%} converged (joint space), median "
               f"{out['arm_median_iterations']:.0f} iterations")
         print(f"failures: {out['failures']}")
+        print_four_point(four)
         print(f"limit violations: {out['limit_violations']}   ({out['seconds']} s)")
     return 0
 

@@ -7,7 +7,7 @@ No dependency on the simulator: the controllers talk to `langservo.robot.Robot` 
 """
 
 from langservo.control.camera import CameraIntrinsics
-from langservo.control.config import AdaptiveGain, IBVSConfig, UIBVSConfig, WaypointConfig
+from langservo.control.config import AdaptiveGain, IBVSConfig, NoiseHandling, UIBVSConfig, ViewKeeping, WaypointConfig
 from langservo.control.ibvs import CalibratedIBVS
 from langservo.control.interaction import (
     line_interaction_matrix,
@@ -19,17 +19,21 @@ from langservo.control.interaction import (
 from langservo.control.jacobian import broyden_update, condition_number, damped_pinv
 from langservo.control.types import ServoResult, ServoStatus, StepRecord
 from langservo.control.uibvs import UIBVS, WaypointServo
+from langservo.control.view import ImageWindow
 
 __all__ = [
     "AdaptiveGain",
     "CalibratedIBVS",
     "CameraIntrinsics",
     "IBVSConfig",
+    "ImageWindow",
+    "NoiseHandling",
     "ServoResult",
     "ServoStatus",
     "StepRecord",
     "UIBVS",
     "UIBVSConfig",
+    "ViewKeeping",
     "WaypointConfig",
     "WaypointServo",
     "broyden_update",

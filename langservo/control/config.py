@@ -52,6 +52,70 @@ class AdaptiveGain:
 
 
 @dataclass(frozen=True)
+class NoiseHandling:
+    """How UIBVS deals with measurement noise (a real camera's features jitter by a pixel or two).
+
+    The noise level (standard deviation, in tolerance units: 1 px noise on a 2 px tolerance is 0.5)
+    is `noise_std` if given, else estimated from the last `window` frames (see `control.noise`).
+    It sets three things:
+    - the error the control law and the convergence test see is filtered: the Jacobian's prediction
+      blended with each frame, by at least `min_filter_gain` (1: no filtering);
+    - Broyden's update is damped when the motion's change is small against the noise, and a row is only
+      updated once its change exceeds `broyden_snr` times the noise of a frame difference (and at least
+      UIBVSConfig.broyden_min_change tolerances), or its observed change alone exceeds that by 3 sigma;
+    - exploration averages more frames per pose when the noise is high (see `explore_noise`);
+    - a run whose last `floor_frames` measured errors average within tolerance, up to that mean's noise
+      (1 + 2 sigma / sqrt(n) tolerances, at most `floor_multiple`), with the filtered error within that
+      band too (it no longer moves through it), ends "settled" (at the noise floor, counted as
+      converged) instead of running on until it "stalls".
+    """
+
+    noise_std: float | None = None
+    window: int = 12
+    min_filter_gain: float = 0.3
+    broyden_snr: float = 2.0
+    floor_multiple: float = 2.0
+    floor_frames: int = 10
+    # Exploration: with noise above `explore_noise` (measured on the first frames, holding still), each
+    # pose averages more frames, up to `max_explore_samples`: UIBVSConfig.explore_samples * (sigma /
+    # explore_noise)^2.
+    explore_noise: float = 0.75
+    max_explore_samples: int = 8
+
+    def __post_init__(self) -> None:
+        if self.noise_std is not None and not (np.isfinite(self.noise_std) and self.noise_std >= 0):
+            raise ValueError(f"noise_std must be >= 0 (tolerance units) or None to estimate it, got {self.noise_std}")
+        if self.explore_noise <= 0 or self.max_explore_samples < 1:
+            raise ValueError(f"need explore_noise > 0 and max_explore_samples >= 1, got {self.explore_noise}, "
+                             f"{self.max_explore_samples}")
+        if self.window < 3 or self.floor_frames < 1:
+            raise ValueError(f"need window >= 3 and floor_frames >= 1, got {self.window}, {self.floor_frames}")
+        if not 0.0 < self.min_filter_gain <= 1.0:
+            raise ValueError(f"min_filter_gain must be in (0, 1], got {self.min_filter_gain}")
+        if self.broyden_snr < 0 or self.floor_multiple < 1.0:
+            raise ValueError(f"need broyden_snr >= 0 and floor_multiple >= 1, got {self.broyden_snr}, "
+                             f"{self.floor_multiple}")
+
+
+@dataclass(frozen=True)
+class ViewKeeping:
+    """Keeping image features in view, for a run given an `ImageWindow` (see `control.view`).
+
+    A feature closer than `margin_px` to the image border adds `weight` times its depth into that band
+    to its error, pushing it back inside; and each step is shortened so that no feature's predicted
+    pixel (e + J dq) crosses `hard_margin_px` from the border.
+    """
+
+    margin_px: float = 20.0
+    weight: float = 1.0
+    hard_margin_px: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.margin_px < 0 or self.weight < 0 or not 0 <= self.hard_margin_px <= self.margin_px:
+            raise ValueError(f"need margin_px >= hard_margin_px >= 0 and weight >= 0, got {self}")
+
+
+@dataclass(frozen=True)
 class UIBVSConfig:
     """Uncalibrated IBVS with a Broyden-estimated visuomotor Jacobian.
 
@@ -106,6 +170,11 @@ class UIBVSConfig:
     # that drops the target in one view finds it again only in another, and a still camera shows the
     # same view (in simulation, the same image). False: hold still, as a plain servo loop does.
     coast_lost: bool = False
+    # Measurement noise: its estimate filters the error, damps Broyden and lets a run settle at the noise
+    # floor (see NoiseHandling). None: every frame taken as exact, as before.
+    noise: NoiseHandling | None = NoiseHandling()
+    # Used when run(..., view=ImageWindow(...)) says which error rows are image coordinates.
+    view: ViewKeeping = ViewKeeping()
 
     def __post_init__(self) -> None:
         if self.dt <= 0:

@@ -20,16 +20,20 @@ def broyden_update(jacobian: np.ndarray, dq: np.ndarray, de: np.ndarray, alpha: 
 
 
 def gated_broyden_update(jacobian: np.ndarray, dq: np.ndarray, de: np.ndarray, alpha: float,
-                         min_change: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                         min_change: np.ndarray, min_observed: np.ndarray | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
     """Broyden's update applied only to the rows whose error moved by at least `min_change` (M,).
 
     The update is row-separable, and a row whose predicted and observed changes are both below its
     threshold carries mostly measurement noise: updating it would random-walk J (with 1 px noise a
-    sine row changes by ~0.01 per frame from noise alone). Returns (J, mask of updated rows).
+    sine row changes by ~0.01 per frame from noise alone). `min_observed` (default `min_change`) is
+    the threshold for the observed change alone: set above the noise, it keeps rows that only noise
+    moved from being picked. Returns (J, mask of updated rows).
     """
     dq = np.asarray(dq, dtype=float)
     de = np.asarray(de, dtype=float)
-    informative = np.maximum(np.abs(jacobian @ dq), np.abs(de)) >= min_change
+    observed = min_change if min_observed is None else min_observed
+    informative = (np.abs(jacobian @ dq) >= min_change) | (np.abs(de) >= observed)
     updated = broyden_update(jacobian, dq, de, alpha)
     return np.where(informative[:, None], updated, jacobian), informative
 

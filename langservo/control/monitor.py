@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
 
+from langservo.control.config import NoiseHandling
 from langservo.control.types import ServoStatus
 from langservo.robot import Robot
 
@@ -42,12 +44,19 @@ class ServoMonitor:
     norm rises by more than `divergence_margin` tolerance units, so measurement noise near the goal
     does not read as divergence. Lost frames neither extend nor break the settling streak: they carry
     no information and the robot holds still during them.
+
+    With `noise` (NoiseHandling) the monitor knows the noise floor: when the mean of the last
+    `floor_frames` measured errors is within tolerance up to that mean's own noise (2 sigma / sqrt(n)
+    tolerances), the run has SETTLED: what is left of the error is noise, not a wrong Jacobian (whose
+    error stays put on average and reads as a stall).
     """
 
     def __init__(self, tolerance: np.ndarray, settle_steps: int, divergence_steps: int,
                  divergence_margin: float, max_lost_frames: int, stall_steps: int = 0,
-                 stall_ratio: float = 0.9) -> None:
+                 stall_ratio: float = 0.9, noise: NoiseHandling | None = None) -> None:
         self.tolerance = tolerance
+        self.noise = noise
+        self._recent: deque[np.ndarray] = deque(maxlen=noise.floor_frames if noise is not None else 1)
         self.stall_steps = stall_steps
         self.stall_ratio = stall_ratio
         self._best: float | None = None
@@ -69,13 +78,18 @@ class ServoMonitor:
         self._lost += 1
         return ServoStatus.TARGET_LOST if self._lost > self.max_lost_frames else None
 
-    def on_error(self, error: np.ndarray) -> ServoStatus | None:
-        """Register a valid frame; CONVERGED, DIVERGED or None (keep going)."""
+    def on_error(self, error: np.ndarray, sigma: float = 0.0, measured: np.ndarray | None = None
+                 ) -> ServoStatus | None:
+        """Register a valid frame: `error` to judge (the filtered one with noise handling), the frame's
+        `measured` error and the noise `sigma` (tolerance units). CONVERGED, SETTLED, DIVERGED, STALLED
+        or None (keep going)."""
         self._lost = 0
         within = bool(np.all(np.abs(error) <= self.tolerance))
         self._settled = self._settled + 1 if within else 0
         if self._settled >= self.settle_steps:
             return ServoStatus.CONVERGED
+        if self._at_noise_floor(error, error if measured is None else measured, sigma):
+            return ServoStatus.SETTLED
         norm = self.scaled_norm(error)
         if self._last_norm is not None and norm > self._last_norm + self.divergence_margin:
             self._growing += 1
@@ -85,6 +99,20 @@ class ServoMonitor:
         if self._growing >= self.divergence_steps:
             return ServoStatus.DIVERGED
         return ServoStatus.STALLED if self._stalled(norm) else None
+
+    def _at_noise_floor(self, error: np.ndarray, measured: np.ndarray, sigma: float) -> bool:
+        """Is the mean of the last `floor_frames` measured errors within tolerance, up to its noise
+        (2 sigma / sqrt(n), the whole band at most `floor_multiple` tolerances), and `error` in that
+        band too (a mean near zero of an error still swinging through it is no floor)?"""
+        if self.noise is None:
+            return False
+        self._recent.append(measured)
+        n = len(self._recent)
+        if n < self.noise.floor_frames or sigma <= 0.0:
+            return False
+        band = min(self.noise.floor_multiple, 1.0 + 2.0 * sigma / np.sqrt(n))
+        mean = np.mean(self._recent, axis=0)
+        return bool(np.all(np.abs(mean) <= band * self.tolerance) and np.all(np.abs(error) <= band * self.tolerance))
 
     def _stalled(self, norm: float) -> bool:
         """True once `stall_steps` valid frames passed without a real improvement of the best norm
@@ -105,6 +133,7 @@ class ServoMonitor:
         """Forget the divergence history (after the robot moved outside the loop, e.g. exploring)."""
         self._growing = 0
         self._last_norm = None
+        self._recent.clear()
 
 
 def hold_still(robot: Robot, dt: float) -> np.ndarray:
@@ -120,6 +149,13 @@ def measure_holding(robot: Robot, measure: Measure, dt: float, max_lost_frames: 
 
     Returns None when more than `max_lost_frames` consecutive frames are lost.
     """
+    values = measure_frames(robot, measure, dt, max_lost_frames, samples)
+    return None if values is None else np.mean(values, axis=0)
+
+
+def measure_frames(robot: Robot, measure: Measure, dt: float, max_lost_frames: int,
+                   samples: int) -> list[np.ndarray] | None:
+    """`samples` valid measurements taken holding still (None: more than `max_lost_frames` lost in a row)."""
     values: list[np.ndarray] = []
     lost = 0
     while len(values) < samples:
@@ -132,4 +168,4 @@ def measure_holding(robot: Robot, measure: Measure, dt: float, max_lost_frames: 
             continue
         lost = 0
         values.append(np.asarray(e, dtype=float).reshape(-1))
-    return np.mean(values, axis=0)
+    return values

@@ -4,9 +4,11 @@
   screw in the camera frame (`control_space == "cartesian"`).
 - `PlanarArmPlant`: a 3R planar arm with a downward-looking eye-in-hand camera (joint space).
 - `LinearPlant`: e = e0 + J (q - q0) (+ drift t), for Jacobian-estimation and failure tests.
+- `point_errors_measure`: the classical four-point task on a camera plant, e = pixels - goal pixels.
 
 The camera plants look at 3-D points; `observe()` returns their projections with optional Gaussian
-pixel noise, or None for a dropped frame or a point out of view. `segment_measure` /
+pixel noise, or None for a dropped frame or a point out of view; `last_miss` then says which
+("dropped", "behind" the camera, or "left_view"). `segment_measure` /
 `segment_ibvs_measure` turn two of the points into p2p + par errors (see `segment.py`).
 """
 
@@ -77,6 +79,7 @@ class _CameraPlant(_CommandLog):
         self.noise_px = float(noise_px)
         self.drop_rate = float(drop_rate)
         self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.last_miss: str | None = None  # why the last observe() returned None (None: it did not)
 
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """(R, t): camera-to-world rotation (3, 3) and camera position (3,) in the world."""
@@ -95,12 +98,22 @@ class _CameraPlant(_CommandLog):
         px = self.intrinsics.project(pc)
         return px if bool(np.all(self.intrinsics.in_view(px))) else None
 
+    def miss_reason(self) -> str | None:
+        """Why the points cannot be seen from here: "behind" the camera, "left_view", or None (visible)."""
+        pc = self.points_camera()
+        if np.any(pc[:, 2] <= 1e-6):
+            return "behind"
+        return None if bool(np.all(self.intrinsics.in_view(self.intrinsics.project(pc)))) else "left_view"
+
     def observe(self) -> np.ndarray | None:
-        """(P, 2) projections with noise; None for a dropped frame or a point out of view."""
+        """(P, 2) projections with noise; None for a dropped frame or a point out of view (see `last_miss`)."""
+        self.last_miss = None
         if self.drop_rate > 0 and self.rng.random() < self.drop_rate:
+            self.last_miss = "dropped"
             return None
         px = self.true_projections()
         if px is None:
+            self.last_miss = self.miss_reason()
             return None
         if self.noise_px > 0:
             px = px + self.rng.normal(0.0, self.noise_px, size=px.shape)
@@ -270,5 +283,19 @@ def segment_ibvs_measure(plant: _CameraPlant, goal: np.ndarray | None = None, in
         points = np.stack([px[a], px[b]])
         lp = pixel_points_interaction_matrix(points, depths, plant.intrinsics)
         return segment_errors(px[a], px[b], target, reference), segment_error_jacobian(px[a], px[b], reference) @ lp
+
+    return measure
+
+
+def point_errors_measure(plant: _CameraPlant, goal_px: np.ndarray) -> Callable[[], np.ndarray | None]:
+    """measure() for the four-point (any P-point) task: (2P,) pixel errors (u1, v1, u2, ...) - goal, or None."""
+    goal = np.asarray(goal_px, dtype=float).reshape(-1)
+    if goal.size != 2 * plant.points_world.shape[0]:
+        raise ValueError(f"goal_px has {goal.size} numbers; give (u, v) for each of the "
+                         f"{plant.points_world.shape[0]} points")
+
+    def measure() -> np.ndarray | None:
+        px = plant.observe()
+        return None if px is None else px.reshape(-1) - goal
 
     return measure

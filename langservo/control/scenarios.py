@@ -90,3 +90,48 @@ def random_arm_plant(rng: np.random.Generator, cfg: SegmentStartConfig = Segment
         if px is not None and bool(np.all(intrinsics.in_view(px, cfg.margin_px))):
             return plant
     raise RuntimeError("could not sample an arm start with the segment in view")
+
+
+@dataclass(frozen=True)
+class FourPointStartConfig:
+    """The classical four-point task: a square of points facing the camera at its goal pose.
+
+    Goal: the camera at the world origin (identity), the square's centre `depth` m ahead on the
+    optical axis. A start displaces the camera from there by up to `max_translation` m and
+    `max_rotation_deg` per axis (uniform), resampled until every point is in view.
+    """
+
+    image_size: int = 336
+    focal_px: float = 300.0
+    depth: float = 0.5                 # m, goal distance of the square
+    side: float = 0.2                  # m, side of the square (120 px at the goal)
+    max_translation: float = 0.05      # m per axis
+    max_rotation_deg: float = 12.0     # per axis
+
+    def intrinsics(self) -> CameraIntrinsics:
+        c = self.image_size / 2.0
+        return CameraIntrinsics(self.focal_px, self.focal_px, c, c, self.image_size, self.image_size)
+
+    def points(self) -> np.ndarray:
+        """(4, 3) the square's corners in the world (= goal camera) frame."""
+        h = self.side / 2.0
+        return np.array([[-h, -h, self.depth], [h, -h, self.depth], [h, h, self.depth], [-h, h, self.depth]])
+
+    def goal_pixels(self) -> np.ndarray:
+        """(8,) the corners' pixels at the goal pose, (u1, v1, u2, v2, ...)."""
+        return self.intrinsics().project(self.points()).reshape(-1)
+
+
+def random_four_point_plant(rng: np.random.Generator, cfg: FourPointStartConfig = FourPointStartConfig(),
+                            noise_px: float = 0.0, noise_rng: np.random.Generator | None = None
+                            ) -> FreeFlyingCameraPlant:
+    """A free-flying camera at a random start pose near the goal, all four points in view."""
+    intrinsics = cfg.intrinsics()
+    for _ in range(1000):
+        rotation = rotation_from_rotvec(np.radians(rng.uniform(-cfg.max_rotation_deg, cfg.max_rotation_deg, 3)))
+        position = rng.uniform(-cfg.max_translation, cfg.max_translation, 3)
+        plant = FreeFlyingCameraPlant(intrinsics, cfg.points(), rotation=rotation, position=position,
+                                      noise_px=noise_px, rng=noise_rng)
+        if plant.true_projections() is not None:
+            return plant
+    raise RuntimeError("could not sample a four-point start in view; loosen FourPointStartConfig")

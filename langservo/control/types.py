@@ -17,6 +17,10 @@ class ServoStatus(StrEnum):
     TARGET_LOST = "target_lost"      # no measurement for more than k consecutive frames
     SINGULAR_JACOBIAN = "singular_jacobian"  # the Jacobian stayed ill-conditioned after re-estimation
     STALLED = "stalled"              # no progress for k steps, also after a fresh exploratory Jacobian
+    # Counts as converged: the (filtered) error stayed within the noise floor, a small multiple of the
+    # tolerance that the measurement noise cannot resolve, for k frames (see NoiseHandling).
+    SETTLED = "settled"
+    LEFT_VIEW = "left_view"          # lost because image features left the image (run(..., view=...))
 
 
 @dataclass(frozen=True)

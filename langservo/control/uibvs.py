@@ -17,9 +17,11 @@ from langservo.control.monitor import (
     check_error,
     check_tolerance,
     hold_still,
-    measure_holding,
+    measure_frames,
 )
+from langservo.control.noise import ErrorFilter, NoiseEstimator, broyden_weight, exploration_samples
 from langservo.control.types import ServoResult, ServoStatus, StepRecord
+from langservo.control.view import ImageWindow, border_push, inside_scale, outside
 from langservo.robot import Robot
 
 OnStep = Callable[[StepRecord], None]
@@ -36,24 +38,42 @@ class UIBVS:
         self.config = config or UIBVSConfig()
 
     # --- the step the subclasses change -------------------------------------------------------
+    def _gain(self, scaled_error_inf: float) -> float:
+        cfg = self.config
+        return cfg.adaptive_gain(scaled_error_inf) if cfg.adaptive_gain is not None else cfg.gain
+
+    def _reach(self, scaled_error_inf: float) -> float:
+        """The position change per unit of direction one step makes before the limits shorten it."""
+        return self._gain(scaled_error_inf) * self.config.dt
+
     def _apply(self, robot: Robot, direction: np.ndarray, scaled_error_inf: float,
                max_velocity: np.ndarray, max_step: np.ndarray) -> np.ndarray:
         """Execute the Gauss-Newton direction -J^+ e (dof,) as a velocity for one dt; returns it."""
         cfg = self.config
-        gain = cfg.adaptive_gain(scaled_error_inf) if cfg.adaptive_gain is not None else cfg.gain
-        velocity = scale_to_limits(gain * direction, max_velocity, max_step, cfg.dt)
+        velocity = scale_to_limits(self._gain(scaled_error_inf) * direction, max_velocity, max_step, cfg.dt)
         robot.command_velocity(velocity, cfg.dt)
         return velocity
 
     def _step(self, robot: Robot, run: "_Run", e: np.ndarray) -> np.ndarray:
-        """The control law on error `e` (M,): command one step, return the command (dof,)."""
-        scaled_e = e / run.tol
+        """The control law on error `e` (M,): command one step, return the command (dof,).
+
+        With an image window, features near the border are pushed back in and the step is shortened
+        so that no predicted feature pixel leaves the image.
+        """
+        keeping = self.config.view
+        target = border_push(e, run.view, keeping) if run.view is not None else e
+        scaled_e = target / run.tol
+        size = float(np.max(np.abs(scaled_e)))
         direction = -damped_pinv(run.scaled_jacobian(), self.config.damping) @ scaled_e
-        return self._apply(robot, direction, float(np.max(np.abs(scaled_e))), run.max_velocity, run.max_step)
+        if run.view is not None:
+            direction = direction * inside_scale(e, run.jacobian @ (self._reach(size) * direction), run.view,
+                                                 keeping)
+        return self._apply(robot, direction, size, run.max_velocity, run.max_step)
 
     # --- the loop -----------------------------------------------------------------------------
     def run(self, robot: Robot, measure: Measure, tolerance: np.ndarray,
-            on_step: OnStep | None = None, occluded: Callable[[], bool] | None = None) -> ServoResult:
+            on_step: OnStep | None = None, occluded: Callable[[], bool] | None = None,
+            view: ImageWindow | None = None) -> ServoResult:
         """Servo until every |e_i| <= tolerance_i for `settle_steps` frames, or a failure.
 
         Args:
@@ -64,11 +84,14 @@ class UIBVS:
             occluded: asked after a lost frame: is the target hidden behind something (rather than
                 gone)? Then, for up to `max_predicted_frames` frames, the error is predicted from the
                 last measurement and the Jacobian and the servo goes on (and may converge) on it.
+            view: which error rows are image coordinates and where the image ends: features are then
+                kept in view (see `UIBVSConfig.view`), and a target lost out of it is "left_view".
         Returns:
-            ServoResult; `reason` is a `ServoStatus` ("converged", "max_iterations", "diverged",
-            "target_lost", "singular_jacobian", "stalled"). The robot is stopped on return.
+            ServoResult; `reason` is a `ServoStatus` ("converged", "settled", "max_iterations",
+            "diverged", "target_lost", "left_view", "singular_jacobian", "stalled"). The robot is
+            stopped on return.
         """
-        run = _Run(self.config, robot, measure, check_tolerance(tolerance), on_step)
+        run = _Run(self.config, robot, measure, check_tolerance(tolerance), on_step, view)
         failure = run.estimate()
         if failure is not None:
             return run.finish(failure)
@@ -106,6 +129,7 @@ class UIBVS:
             e = check_error(raw, run.tol.size)
             run.result.final_error = e
             dq = q - q_last if q_last is not None else np.zeros(robot.dof)
+            seen = run.observe(e, dq, e_last)  # filtered (noise-handling) or as measured
             if q_last is not None and not run.update(dq, e - e_last):
                 # Updates kept making J ill-conditioned: the true J changed; explore afresh.
                 failure = run.reestimate()
@@ -114,7 +138,8 @@ class UIBVS:
                 q_last = e_last = None
                 continue
             q_last, e_last = q, e
-            status = run.monitor.on_error(e)
+            run.last_seen = (q, e)
+            status = run.monitor.on_error(seen, run.sigma(), e)
             wrong_jacobian = status == ServoStatus.STALLED or (status == ServoStatus.DIVERGED
                                                               and cfg.reexplore_on_divergence)
             if wrong_jacobian and run.result.reestimations < cfg.max_reestimations:
@@ -130,7 +155,7 @@ class UIBVS:
             if status is not None:
                 run.record(e, q, dq, np.zeros(robot.dof))
                 return run.finish(status)
-            run.record(e, q, dq, self._step(robot, run, e))
+            run.record(e, q, dq, self._step(robot, run, seen))
         return run.finish(ServoStatus.MAX_ITERATIONS)
 
 
@@ -138,7 +163,7 @@ class _Run:
     """State of one UIBVS run: limits, the Jacobian estimate with its guard, monitor and result."""
 
     def __init__(self, cfg: UIBVSConfig, robot: Robot, measure: Measure, tol: np.ndarray,
-                 on_step: OnStep | None) -> None:
+                 on_step: OnStep | None, view: ImageWindow | None = None) -> None:
         dof = robot.dof
         self.cfg, self.robot, self.measure, self.tol, self.on_step = cfg, robot, measure, tol, on_step
         self.max_velocity = effective_velocity_limits(robot.velocity_limits(),
@@ -146,7 +171,11 @@ class _Run:
         self.max_step = per_dof(cfg.max_step, dof, "max_step")
         self.explore_step = per_dof(cfg.explore_step, dof, "explore_step")
         self.monitor = ServoMonitor(tol, cfg.settle_steps, cfg.divergence_steps, cfg.divergence_margin,
-                                    cfg.max_lost_frames, cfg.stall_steps, cfg.stall_ratio)
+                                    cfg.max_lost_frames, cfg.stall_steps, cfg.stall_ratio, cfg.noise)
+        self.noise = NoiseEstimator(cfg.noise, tol) if cfg.noise is not None else None
+        self.filter = ErrorFilter(cfg.noise, tol) if cfg.noise is not None else None
+        self.view = view.check(tol.size) if view is not None else None
+        self.last_seen: tuple[np.ndarray, np.ndarray] | None = None  # (q, e) of the last measured frame
         self.result = ServoResult(converged=False, reason=ServoStatus.MAX_ITERATIONS, iterations=0)
         self.jacobian = np.zeros((tol.size, dof))
         self.rejected = 0
@@ -160,11 +189,16 @@ class _Run:
         cfg = self.cfg
         limits = ExploreLimits(self.max_velocity, self.max_step, cfg.dt)
         while True:
-            base = measure_holding(self.robot, self.measure, cfg.dt, cfg.max_lost_frames, cfg.explore_samples)
-            if base is None:
+            frames = measure_frames(self.robot, self.measure, cfg.dt, cfg.max_lost_frames, cfg.explore_samples)
+            if frames is None:
                 return ServoStatus.TARGET_LOST
-            found = explore_jacobian(self.robot, self.measure, check_error(base, self.tol.size), self.explore_step,
-                                     limits, cfg.explore_central, cfg.explore_samples, cfg.max_lost_frames)
+            base = check_error(np.mean(frames, axis=0), self.tol.size)
+            samples = cfg.explore_samples
+            if self.noise is not None and cfg.noise is not None:
+                self.noise.observe_still([check_error(f, self.tol.size) for f in frames])
+                samples = exploration_samples(cfg.noise, samples, self.sigma())
+            found = explore_jacobian(self.robot, self.measure, base, self.explore_step,
+                                     limits, cfg.explore_central, samples, cfg.max_lost_frames)
             self.result.exploration_moves += found.moves
             if found.jacobian is None:
                 return ServoStatus.TARGET_LOST
@@ -172,6 +206,8 @@ class _Run:
                 self.jacobian = self.result.jacobian = found.jacobian
                 self.rejected = 0
                 self.monitor.reset_motion()
+                if self.filter is not None:
+                    self.filter.reset()
                 return None
             if self.result.reestimations >= cfg.max_reestimations:
                 return ServoStatus.SINGULAR_JACOBIAN
@@ -184,17 +220,42 @@ class _Run:
         self.result.reestimations += 1
         return self.estimate()
 
+    def sigma(self) -> float:
+        """The measurement noise in tolerance units (0 without noise handling)."""
+        return self.noise.sigma() if self.noise is not None else 0.0
+
+    def observe(self, e: np.ndarray, dq: np.ndarray, e_last: np.ndarray | None) -> np.ndarray:
+        """Register a measured frame with the noise estimate and filter (before Broyden changes J);
+        returns the error the control law and the monitor use."""
+        if self.noise is None or self.filter is None:
+            return e
+        predicted = self.jacobian @ dq
+        if e_last is not None:
+            self.noise.observe(e - e_last, predicted)
+        return self.filter.update(e, predicted, self.noise.sigma())
+
     def update(self, dq: np.ndarray, de: np.ndarray) -> bool:
         """Guarded Broyden update; False once `max_rejected_updates` in a row were rejected.
 
         An update that would push cond(J) over `max_condition` is dropped (J reverts to the last
         good estimate). Motions below `broyden_min_step` are skipped: their error change is noise.
+        With noise handling, rows are updated only when they moved by `broyden_snr` times the noise of
+        a frame difference, and alpha is damped by the motion's signal-to-noise ratio.
         """
         cfg = self.cfg
         if cfg.broyden_alpha <= 0.0 or float(np.linalg.norm(dq)) < max(cfg.broyden_min_step, 1e-12):
             return True
-        candidate, _ = gated_broyden_update(self.jacobian, dq, de, cfg.broyden_alpha,
-                                            cfg.broyden_min_change * self.tol)
+        alpha, min_change, min_observed = cfg.broyden_alpha, cfg.broyden_min_change, None
+        if cfg.noise is not None:
+            sigma = self.sigma()
+            alpha *= broyden_weight(self.jacobian @ dq, de, self.tol, sigma)
+            if alpha <= 0.0:
+                return True
+            # A frame difference carries sqrt(2) sigma of noise; an observed change alone must exceed it
+            # by a further 3 sigma of that (else the gate picks the rows the noise moved most).
+            min_change = max(min_change, cfg.noise.broyden_snr * np.sqrt(2.0) * sigma)
+            min_observed = (min_change + 3.0 * np.sqrt(2.0) * sigma) * self.tol
+        candidate, _ = gated_broyden_update(self.jacobian, dq, de, alpha, min_change * self.tol, min_observed)
         if condition_number(candidate / self.tol[:, None]) <= cfg.max_condition:
             self.jacobian = self.result.jacobian = candidate
             self.rejected = 0
@@ -213,7 +274,13 @@ class _Run:
 
     def finish(self, status: ServoStatus) -> ServoResult:
         self.robot.stop()
-        self.result.converged = status == ServoStatus.CONVERGED
+        if status == ServoStatus.TARGET_LOST and self.view is not None and self.last_seen is not None:
+            # Left the view: last seen in the border band, or predicted out of the image since.
+            q, e = self.last_seen
+            if outside(e, self.view, self.cfg.view.margin_px) or \
+                    outside(e + self.jacobian @ (self.robot.positions() - q), self.view):
+                status = ServoStatus.LEFT_VIEW
+        self.result.converged = status in (ServoStatus.CONVERGED, ServoStatus.SETTLED)
         self.result.reason = status
         self.result.iterations = len(self.result.history)
         return self.result
@@ -233,6 +300,11 @@ class WaypointServo(UIBVS):
             # A plain UIBVSConfig: keep its settings, add the waypoint defaults.
             config = WaypointConfig(**{f.name: getattr(config, f.name) for f in fields(UIBVSConfig)})
         super().__init__(config)
+
+    def _reach(self, scaled_error_inf: float) -> float:
+        cfg = self.config
+        assert isinstance(cfg, WaypointConfig)
+        return cfg.step_fraction
 
     def _apply(self, robot: Robot, direction: np.ndarray, scaled_error_inf: float,
                max_velocity: np.ndarray, max_step: np.ndarray) -> np.ndarray:

@@ -69,6 +69,7 @@ PANDA_SERVO = UIBVSConfig(
     max_reestimations=2,
     max_predicted_frames=30,
     coast_lost=True,
+    noise=None,  # NoiseHandling (issue #28) is not measured on the simulator suite: off, as before
 )
 
 # Measured frames whose largest target region the sliver rule (TaskRunConfig.min_area_ratio) compares
