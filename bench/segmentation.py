@@ -1,11 +1,19 @@
 """Latency of CLIPU2Net (paper architecture, random ViT-B/16 weights) at 336 px on this machine.
 
-Prints vision-encoder, decoder (K = 1 and 4) and end-to-end times (fp32 and bf16 autocast), K = 1/2/4
-prompts on one image, the fp32/bf16 mask agreement, and transformers' CLIPSegForImageSegmentation (ViT-B/16 size,
-random weights, 352 px, text embedding given) as the peer, all in one run. Speed does not depend on
-weight values; the mask IoU does, so it is measured on a structured test image.
+Prints vision-encoder, decoder (K = 1 and 4) and end-to-end times, K = 1/2/4 prompts on one image, and
+transformers' CLIPSegForImageSegmentation (ViT-B/16 size, random weights, 352 px, text embedding given) as
+the peer, all in one run, round-robin so that other processes' load hits every figure alike.
 
-    python bench/segmentation.py [--json] [--repeats N] [--threads T]
+Precision: ``--precision auto`` (the default) uses bf16 autocast only where the CPU multiplies bf16 in
+hardware (`langservo.hardware.bf16_is_fast`: AMX / AVX512-BF16 / Arm BF16) and fp32 elsewhere, where
+emulated bf16 is several times slower than fp32. Both end-to-end fp32 figures (ours and the peer's) are
+always printed; the peer is also timed in the precision ours runs in. The machine's own fp32 (and, where
+bf16 runs, bf16) GEMM rate is measured in the same run (torch.mm on 2048 x 2048 matrices), and the vision
+encoder's FLOPs (torch's FlopCounterMode) give the fraction of that limit the encoder reaches. Speed does
+not depend on weight values; the fp32/bf16 mask IoU does, so it is measured (bf16 runs only) on a
+structured test image.
+
+    python bench/segmentation.py [--json] [--repeats N] [--threads T] [--precision auto|fp32|bf16]
 """
 
 from __future__ import annotations
@@ -13,6 +21,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import os
 import statistics
 import tempfile
 import time
@@ -21,6 +30,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from langservo.hardware import bf16_is_fast
 from langservo.segmentation import CLIPU2Net, CLIPU2NetConfig, SegmentationPredictor, VIT_B16_CLIP_CONFIG
 from langservo.segmentation.tokenizer import build_clip_tokenizer
 
@@ -95,96 +105,176 @@ def builtin_iou() -> float | None:
     return min(iou(x, y) for x, y in zip(a, b))
 
 
+GEMM_N = 2048  # square GEMM side: large enough for the CPU's peak, small enough for a few reps under load
+
+
+def resolve_precision(name: str) -> str:
+    """"auto" -> "bf16" where the CPU multiplies bf16 in hardware, else "fp32"; "fp32"/"bf16" as given."""
+    if name == "auto":
+        return "bf16" if bf16_is_fast("cpu") else "fp32"
+    return name
+
+
+def gemm_call(dtype: torch.dtype) -> Callable[[], object]:
+    """One GEMM_N x GEMM_N matrix product in `dtype` (2 N^3 FLOPs)."""
+    a, b = torch.randn(GEMM_N, GEMM_N).to(dtype), torch.randn(GEMM_N, GEMM_N).to(dtype)
+
+    def run() -> None:
+        with torch.inference_mode():
+            torch.mm(a, b)
+
+    return run
+
+
+def gflops(ms: float) -> float:
+    return 2 * GEMM_N**3 / (ms * 1e-3) / 1e9
+
+
+def count_gflop(fn: Callable[[], object]) -> float:
+    """Matmul/conv/attention FLOPs of one call (torch's FlopCounterMode: 2 per multiply-add), in GFLOP."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False)
+    with counter:
+        fn()
+    return counter.get_total_flops() / 1e9
+
+
+def timed_calls(model: CLIPU2Net, image: np.ndarray, precision: str) -> dict[str, Callable[[], object]]:
+    """What the benchmark times: ours and the peer end to end in fp32 and in `precision`, the vision
+    encoder and decoder, K = 2 / 4 prompts (in `precision`), and the machine's GEMM rate."""
+    fp32 = SegmentationPredictor(copy.deepcopy(model), dtype=None)
+    low = precision == "bf16"
+    ours = SegmentationPredictor(model, dtype=torch.bfloat16) if low else fp32  # bf16 casts the backbone
+    px = fp32.preprocess(image)
+    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=low):
+        visual = model.encode_image(px) if low else fp32.model.encode_image(px)
+    text1, text4 = ours.text_embeddings(PROMPTS[:1]), ours.text_embeddings(PROMPTS[:4])
+
+    def under(enabled: bool, fn: Callable[[], object]) -> Callable[[], object]:
+        def run() -> None:
+            with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=enabled):
+                fn()
+        return run
+
+    fns: dict[str, Callable[[], object]] = {
+        "fp32_ms": lambda: fp32.predict(image, PROMPTS[:1]),
+        "clipseg_fp32_ms": clipseg_peer(None),
+        "vision_fp32_ms": under(False, lambda: fp32.model.encode_image(px)),
+        "decoder_ms": under(low, lambda: ours.model.decode(visual, text1)),
+        "decoder_k4_ms": under(low, lambda: ours.model.decode(visual, text4)),
+        "k2_ms": lambda: ours.predict(image, PROMPTS[:2]),
+        "k4_ms": lambda: ours.predict(image, PROMPTS[:4]),
+        "gemm_fp32_ms": gemm_call(torch.float32),
+    }
+    if low:
+        fns.update({
+            "auto_ms": lambda: ours.predict(image, PROMPTS[:1]),
+            "clipseg_auto_ms": clipseg_peer(torch.bfloat16),
+            "vision_bf16_ms": under(True, lambda: model.encode_image(px)),
+            "gemm_bf16_ms": gemm_call(torch.bfloat16),
+        })
+    return fns
+
+
+def derived(res: dict[str, float | int | str | None], precision: str) -> None:
+    """Ratios and rates from the timings, in place. In fp32 the "auto" figures are the fp32 ones (the same
+    measurement, not a second run)."""
+    if precision == "fp32":
+        res["auto_ms"], res["clipseg_auto_ms"] = res["fp32_ms"], res["clipseg_fp32_ms"]
+    res["k1_ms"] = res["auto_ms"]  # one prompt, end to end, in the run's precision
+    res["k4_over_k1"] = res["k4_ms"] / res["k1_ms"]
+    res["extra_prompt_ms"] = (res["k4_ms"] - res["k1_ms"]) / 3  # fusion + the per-prompt half of the decoder
+    res["fp32_over_clipseg_fp32"] = res["fp32_ms"] / res["clipseg_fp32_ms"]
+    res["auto_over_clipseg_auto"] = res["auto_ms"] / res["clipseg_auto_ms"]
+    res["gemm_fp32_gflops"] = gflops(res["gemm_fp32_ms"])
+    # The encoder's achieved rate over the machine's GEMM rate, both measured in this run.
+    res["vision_gflops_fp32"] = res["vision_gflop"] / (res["vision_fp32_ms"] * 1e-3)
+    res["vision_fraction_of_limit"] = res["vision_gflops_fp32"] / res["gemm_fp32_gflops"]
+    if precision == "bf16":
+        res["gemm_bf16_gflops"] = gflops(res["gemm_bf16_ms"])
+        res["vision_fraction_of_limit_bf16"] = (res["vision_gflop"] / (res["vision_bf16_ms"] * 1e-3)
+                                                / res["gemm_bf16_gflops"])
+        res["bf16_over_fp32"] = res["auto_ms"] / res["fp32_ms"]
+
+
+def bf16_agreement(model: CLIPU2Net, image: np.ndarray) -> dict[str, float | str | None]:
+    """fp32 vs bf16 masks: of the built-in model where installed, else of the random one (bf16 runs only)."""
+    fp32 = SegmentationPredictor(copy.deepcopy(model), dtype=None)
+    bf16 = SegmentationPredictor(copy.deepcopy(model), dtype=torch.bfloat16)
+    p32, p16 = fp32.predict(image, PROMPTS), bf16.predict(image, PROMPTS)
+    out: dict[str, float | str | None] = {"bf16_max_abs_diff": float(np.abs(p32 - p16).max())}
+    # A random model marks almost nothing above 0.5 and what it marks sits at the threshold, so the IoU at
+    # 0.5 is unstable; the IoU at each fp32 map's median is the balanced version of the same check.
+    out["random_iou_median"] = min(iou(a > np.median(a), b > np.median(a)) for a, b in zip(p32, p16))
+    out["bf16_mask_iou"], out["bf16_mask_iou_source"] = (min(iou(a > 0.5, b > 0.5) for a, b in zip(p32, p16)),
+                                                         "random ViT-B/16, threshold 0.5")
+    builtin = builtin_iou()
+    if builtin is not None:
+        out["bf16_mask_iou"], out["bf16_mask_iou_source"] = builtin, "built-in model, threshold 0.5"
+    return out
+
+
+def report(res: dict[str, float | int | str | None]) -> None:
+    """The human-readable summary of `res`."""
+    p = res["auto_precision"]
+    print(f"CLIPU2Net @ {res['image_size']} px, {res['trainable_params']:,} trainable params, {res['threads']} threads, "
+          f"median of {res['repeats']}; precision auto = {p} (native bf16: {res['native_bf16']}); "
+          f"load avg {res['load_avg_1min']}")
+    print(f"  vision encoder fp32       {res['vision_fp32_ms']:8.1f} ms  ({res['vision_gflop']:.1f} GFLOP, "
+          f"{res['vision_gflops_fp32']:.1f} GFLOP/s = {100 * res['vision_fraction_of_limit']:.0f}% of the "
+          f"machine's fp32 GEMM rate {res['gemm_fp32_gflops']:.1f} GFLOP/s)")
+    if p == "bf16":
+        print(f"  bf16 GEMM rate            {res['gemm_bf16_gflops']:8.1f} GFLOP/s; vision encoder bf16 "
+              f"{res['vision_bf16_ms']:.1f} ms ({100 * res['vision_fraction_of_limit_bf16']:.0f}% of it)")
+    print(f"  fusion + decoder ({p})    {res['decoder_ms']:8.1f} ms  (K=4 prompts: {res['decoder_k4_ms']:.1f} ms)")
+    print(f"  end to end fp32           {res['fp32_ms']:8.1f} ms  (CLIPSeg peer @ 352 fp32 {res['clipseg_fp32_ms']:.1f} ms: "
+          f"{res['fp32_over_clipseg_fp32']:.2f}x; target <= 1.0)")
+    print(f"  end to end {p} (auto)     {res['auto_ms']:8.1f} ms  (CLIPSeg peer {p} {res['clipseg_auto_ms']:.1f} ms: "
+          f"{res['auto_over_clipseg_auto']:.2f}x)")
+    if p == "bf16":
+        print(f"  bf16 / fp32               {res['bf16_over_fp32']:8.2f}x; bf16 vs fp32 mask IoU {res['bf16_mask_iou']:.3f} "
+              f"(target >= 0.95; {res['bf16_mask_iou_source']})")
+    print(f"  K=1 / 2 / 4 prompts {p}   {res['k1_ms']:.1f} / {res['k2_ms']:.1f} / {res['k4_ms']:.1f} ms "
+          f"({res['k4_over_k1']:.2f}x; target <= 1.6; {res['extra_prompt_ms']:.1f} ms per extra prompt)")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch default)")
+    parser.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
+                        help="auto (default): bf16 only where the CPU multiplies bf16 in hardware")
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error(f"--repeats must be >= 1, got {args.repeats}")
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.manual_seed(0)
+    precision = resolve_precision(args.precision)
 
     with tempfile.TemporaryDirectory() as tmp:
         tokenizer = build_clip_tokenizer(PROMPTS * 4, tmp, vocab_size=1024)
     cfg = CLIPU2NetConfig(clip_config=copy.deepcopy(VIT_B16_CLIP_CONFIG))
     model = CLIPU2Net(cfg, tokenizer=tokenizer).eval()
     image = test_image(cfg.image_size)
-    fp32 = SegmentationPredictor(copy.deepcopy(model), dtype=None)
-    bf16 = SegmentationPredictor(model, dtype=torch.bfloat16)  # stores the frozen backbone in bf16
-    r = args.repeats
-
-    res: dict[str, float | int | str] = {}
-    p32, p16 = fp32.predict(image, PROMPTS), bf16.predict(image, PROMPTS)
-    res["bf16_max_abs_diff"] = float(np.abs(p32 - p16).max())
-    # A random model marks almost nothing above 0.5 and what it marks sits at the threshold, so the IoU
-    # at 0.5 is unstable; the IoU at each fp32 map's median is the balanced version of the same check.
-    res["random_mask_fraction"] = float((p32 > 0.5).mean())
-    res["random_iou_t05"] = min(iou(a > 0.5, b > 0.5) for a, b in zip(p32, p16))
-    res["random_iou_median"] = min(iou(a > np.median(a), b > np.median(a)) for a, b in zip(p32, p16))
-    res["bf16_mask_iou"], res["bf16_mask_iou_source"] = res["random_iou_t05"], "random ViT-B/16, threshold 0.5"
-    builtin = builtin_iou()
-    if builtin is not None:
-        res["bf16_mask_iou"], res["bf16_mask_iou_source"] = builtin, "built-in model, threshold 0.5"
-
-    px = bf16.preprocess(image)
-    text = bf16.text_embeddings(PROMPTS[:1])
-
-    def vision() -> None:
-        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
-            model.encode_image(px)
-
-    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
-        visual = model.encode_image(px)
-
-    def decoder() -> None:
-        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
-            model.decode(visual, text)
-
-    text4 = bf16.text_embeddings(PROMPTS[:4])
-
-    def decoder_k4() -> None:
-        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
-            model.decode(visual, text4)
-
-    # End to end per frame: preprocessing, vision encoder, fusion + decoder, resize; text embeddings cached.
-    fns: dict[str, Callable[[], object]] = {
-        "fp32_ms": lambda: fp32.predict(image, PROMPTS[:1]),
-        "bf16_ms": lambda: bf16.predict(image, PROMPTS[:1]),
-        "vision_ms": vision,
-        "decoder_ms": decoder,
-        "decoder_k4_ms": decoder_k4,
-        "k2_ms": lambda: bf16.predict(image, PROMPTS[:2]),
-        "k4_ms": lambda: bf16.predict(image, PROMPTS[:4]),
-        "clipseg_ms": clipseg_peer(torch.bfloat16),
+    px = SegmentationPredictor(model, dtype=None).preprocess(image)
+    res: dict[str, float | int | str | None] = {
+        "auto_precision": precision, "requested_precision": args.precision, "native_bf16": bf16_is_fast("cpu"),
+        "vision_gflop": count_gflop(lambda: model.encode_image(px)),
     }
-    res.update(interleaved(fns, r))
-    res["k1_ms"] = res["bf16_ms"]  # the same measurement: one prompt, bf16, end to end
-    res["bf16_over_fp32"] = res["bf16_ms"] / res["fp32_ms"]
-    res["k4_over_k1"] = res["k4_ms"] / res["k1_ms"]
-    # What each prompt beyond the first adds (fusion + the per-prompt half of the decoder).
-    res["extra_prompt_ms"] = (res["k4_ms"] - res["k1_ms"]) / 3
-    res["clipseg_precision"] = "bf16"
-    res["trainable_params"] = model.parameter_summary()["trainable_params"]
-    res["image_size"] = cfg.image_size
-    res["threads"] = torch.get_num_threads()
-    res["repeats"] = r
-
+    if precision == "bf16":
+        res.update(bf16_agreement(model, image))
+    res.update(interleaved(timed_calls(model, image, precision), args.repeats))
+    derived(res, precision)
+    res.update({"clipseg_precision": precision, "trainable_params": model.parameter_summary()["trainable_params"],
+                "image_size": cfg.image_size, "threads": torch.get_num_threads(), "repeats": args.repeats,
+                "load_avg_1min": round(os.getloadavg()[0], 2)})
     if args.json:
         print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in res.items()}))
     else:
-        print(f"CLIPU2Net @ {cfg.image_size} px, {res['trainable_params']:,} trainable params, "
-              f"{res['threads']} threads, median of {r}")
-        print(f"  vision encoder (bf16)     {res['vision_ms']:8.1f} ms")
-        print(f"  fusion + decoder (bf16)   {res['decoder_ms']:8.1f} ms  (K=4 prompts: {res['decoder_k4_ms']:.1f} ms)")
-        print(f"  end to end fp32           {res['fp32_ms']:8.1f} ms")
-        print(f"  end to end bf16           {res['bf16_ms']:8.1f} ms  ({res['bf16_over_fp32']:.2f}x fp32; target <= 0.5)")
-        print(f"  bf16 vs fp32 mask IoU     {res['bf16_mask_iou']:8.3f}     (target >= 0.95; {res['bf16_mask_iou_source']})")
-        print(f"    random model: IoU@0.5 {res['random_iou_t05']:.3f} (marks {100 * res['random_mask_fraction']:.2f}% "
-              f"of pixels), IoU@median {res['random_iou_median']:.3f}, max |p32 - p16| {res['bf16_max_abs_diff']:.4f}")
-        print(f"  K=1 / 2 / 4 prompts bf16  {res['k1_ms']:.1f} / {res['k2_ms']:.1f} / {res['k4_ms']:.1f} ms "
-              f"({res['k4_over_k1']:.2f}x; target <= 1.6; {res['extra_prompt_ms']:.1f} ms per extra prompt)")
-        print(f"  CLIPSeg peer @ 352 bf16   {res['clipseg_ms']:8.1f} ms")
+        report(res)
     return 0
 
 
