@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,14 +36,24 @@ class ModelPerception:
         self._turns = 0
 
     def saliency(self, image: np.ndarray, prompts: Sequence[str]) -> np.ndarray:
+        return self.job(image, prompts)()
+
+    def job(self, image: np.ndarray, prompts: Sequence[str]) -> Callable[[], np.ndarray]:
+        """The model's work on `image` as a call to run later or on another thread (`perception.background`):
+        what needs the environment (its ``image_up``, read from the arm) is read now, on the caller's thread."""
         prompts = check_prompts(prompts)
         if self.upright is not None and self.image_up is not None:
             self._turns = quarter_turns(self.image_up(), self.upright, self._turns)
         k = self._turns  # stays 0 without upright or image_up
-        maps = np.asarray(self.predictor.predict(turn_image(image, k), prompts), dtype=np.float32)
-        if self.sides is not None:  # in the upright frame: "left" is the left of a person facing the scene
-            for i, phrase in enumerate(prompts):
-                side = named_side(phrase)
-                if side is not None:
-                    maps[i] = keep_side(maps[i], side, self.sides)
-        return unturn_maps(maps, k)
+        image = turn_image(np.array(image, copy=True), k)  # the caller may reuse its buffer
+
+        def run() -> np.ndarray:
+            maps = np.asarray(self.predictor.predict(image, prompts), dtype=np.float32)
+            if self.sides is not None:  # in the upright frame: "left" is the left of a person facing the scene
+                for i, phrase in enumerate(prompts):
+                    side = named_side(phrase)
+                    if side is not None:
+                        maps[i] = keep_side(maps[i], side, self.sides)
+            return unturn_maps(maps, k)
+
+        return run

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,6 +23,12 @@ class OraclePerception:
 
     def reset(self) -> None:  # stateless
         return None
+
+    def job(self, image: np.ndarray, prompts: Sequence[str]) -> Callable[[], np.ndarray]:
+        """The masks of this frame, read now (the lookup tracks the last rendered frame), handed back later:
+        the oracle as a slow segmenter (`perception.background`)."""
+        maps = self.saliency(image, prompts)
+        return lambda: maps
 
     def saliency(self, image: np.ndarray, prompts: Sequence[str]) -> np.ndarray:
         h, w = image.shape[:2]

@@ -92,7 +92,8 @@ def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: P
 
     # The model first: an unreadable model folder stops here, before any scene or arm motion.
     try:
-        factory = PerceptionFactory(args.perception, args.model, args.dtype, threads=args.threads).prepare()
+        factory = PerceptionFactory(args.perception, args.model, args.dtype, threads=args.threads,
+                                    latency=args.perception_latency, background=args.async_perception).prepare()
     except PerceptionSetupError as exc:
         print(f"error: {exc}", file=sys.stderr)
         print("stopped before the robot moved", file=sys.stderr)
@@ -160,6 +161,7 @@ def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: P
                          title=f"{row.id} {stage.name}: " + " ".join(c.kind for c in stage.constraints))
             paths["plots"].append(str(png))
     record = {"task_text": task_text, "scene": row.id, "perception": args.perception, "seed": args.seed,
+              "perception_latency": args.perception_latency, "async": args.async_perception,
               "image_size": args.image_size, "start": facts, **result.to_dict(), "outputs": paths}
     write_json_atomic(out_dir / "servo.json", record)
     verdict = "success" if result.success else "FAILED"
@@ -201,7 +203,8 @@ def _cmd_suite(args: argparse.Namespace) -> int:
     try:
         config = SuiteConfig(perceptions=tuple(args.perception or ["oracle"]), tasks=tasks, attempts=args.attempts,
                              seed=args.seed, out_dir=Path(args.out), video=args.video, image_size=args.image_size,
-                             model_dir=args.model, dtype=args.dtype, planner=args.planner, threads=args.threads)
+                             model_dir=args.model, dtype=args.dtype, planner=args.planner, threads=args.threads,
+                             perception_latency=args.perception_latency, background=args.async_perception)
     except (ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -243,6 +246,21 @@ def _common(p: argparse.ArgumentParser, default_perception: str | None, default_
                         "cores make torch much slower on a shared machine)")
     p.add_argument("--seed", type=int, default=default_seed, help=f"scene and start-pose seed (default {default_seed})")
     p.add_argument("--image-size", type=_image_size, default=336, metavar="N", help="camera image side in px (default 336)")
+    p.add_argument("--perception-latency", type=_latency, metavar="SECONDS",
+                   help="the segmenter's latency in simulated seconds: with --async its result for a frame arrives "
+                        "this much later; without, the robot stands still this long each frame (default none)")
+    p.add_argument("--async", dest="async_perception", action="store_true",
+                   help="segmenter in the background, KLT tracking in between (model or oracle perception); "
+                        "without --perception-latency the model runs on a worker thread at this machine's speed")
+
+
+def _latency(text: str) -> float:
+    from langservo.perception.latency import check_latency
+
+    try:
+        return check_latency(float(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--perception-latency: {exc}") from None
 
 
 def _planner_options(p: argparse.ArgumentParser, choices: tuple[str, ...]) -> None:

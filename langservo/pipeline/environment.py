@@ -176,6 +176,15 @@ class SimTaskEnvironment:
     def describe(self) -> dict[str, Any]:
         return dict(self._start)
 
+    def sim_time(self) -> float:
+        """The simulator's clock (s): what a simulated segmenter latency is counted in."""
+        return self.world.sim_time
+
+    def wait(self, seconds: float) -> None:
+        """Let `seconds` of simulated time pass with the arm holding still (a camera waiting for its segmenter)."""
+        self.world.robot.stop()
+        self.world.step_time(max(0.0, float(seconds)))
+
     def image_up(self) -> tuple[float, float]:
         """The world's +z in image coordinates (u right, v down) from the camera's pose: the robot's
         kinematics, not an object pose."""

@@ -199,6 +199,7 @@ class StageResult:
     pixel: tuple[float, float] | None = None
     duration_s: float = 0.0
     note: str = ""
+    perception: dict[str, Any] | None = None  # a front-end's own record of the stage (`stage_log`), if it keeps one
 
     @property
     def parts(self) -> list[tuple[ConstraintSpec, slice]]:
@@ -232,6 +233,7 @@ class StageResult:
             "pixel": None if self.pixel is None else [round(float(x), 2) for x in self.pixel],
             "duration_s": round(self.duration_s, 3),
             "note": self.note,
+            **({} if self.perception is None else {"perception": self.perception}),
         }
 
 
@@ -670,6 +672,9 @@ def _run_stage(stage: StageResult, env: TaskEnvironment, perception: Perception,
             raise _AttemptFailed(stage.name, f"{stage.name} stage: {stage.primitive.reason}")
     finally:
         stage.duration_s = time.perf_counter() - t0
+        stage_log = getattr(perception, "stage_log", None)  # e.g. the background front-end's model latencies
+        if callable(stage_log):
+            stage.perception = stage_log()
         if on_stage is not None:
             on_stage(stage)
 

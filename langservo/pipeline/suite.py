@@ -24,7 +24,7 @@ import numpy as np
 
 from langservo.hardware import cpu_name
 from langservo.pipeline.environment import SimTaskEnvironment, environment_facts, make_sim_world
-from langservo.pipeline.frontends import PERCEPTION_MODES, PerceptionFactory
+from langservo.pipeline.frontends import PERCEPTION_MODES, PerceptionFactory, PerceptionSetupError
 from langservo.pipeline.report import write_report
 from langservo.pipeline.results import AttemptLog, write_json_atomic
 from langservo.pipeline.runner import TaskResult, TaskRunConfig, run_task
@@ -50,6 +50,8 @@ class SuiteConfig:
     dtype: str = "fp32"
     planner: str = "rules"
     threads: int | None = None  # torch CPU threads for model perception (None: half the cores)
+    perception_latency: float | None = None  # segmenter latency in simulated s (`PerceptionFactory.latency`)
+    background: bool = False  # segmenter in the background, tracking in between (`PerceptionFactory.background`)
     run: TaskRunConfig = field(default_factory=TaskRunConfig)
 
     def __post_init__(self) -> None:
@@ -62,6 +64,16 @@ class SuiteConfig:
             raise ValueError(f"planner must be one of {', '.join(PLANNERS)}, got {self.planner!r}")
         for tid in self.tasks:
             get_task(tid)  # a clear error listing the valid ids
+        for mode in self.perceptions:  # latency and background settings, checked before anything runs
+            try:
+                self.factory(mode)
+            except PerceptionSetupError as exc:
+                raise ValueError(str(exc)) from exc
+
+    def factory(self, mode: str) -> PerceptionFactory:
+        """The perception factory of `mode` with this run's model, precision, threads and latency."""
+        return PerceptionFactory(mode, self.model_dir, self.dtype, threads=self.threads,
+                                 latency=self.perception_latency, background=self.background)
 
     def rows(self) -> list[TaskRow]:
         return [get_task(t) for t in self.tasks] if self.tasks else list(load_tasks())
@@ -129,8 +141,7 @@ def run_suite(config: SuiteConfig, log: Callable[[str], None] = print,
     out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     attempts_log = AttemptLog(out / "results.json")
-    factories = {m: PerceptionFactory(m, config.model_dir, config.dtype, threads=config.threads).prepare()
-                 for m in config.perceptions}
+    factories = {m: config.factory(m).prepare() for m in config.perceptions}
     # Without a caller's world, every attempt gets a new simulator (about 30 ms): pybullet's state
     # carries history (body ids, contact caches), so in a reused world an attempt's outcome depended on
     # the rows run before it, and rerunning one row did not reproduce it.
@@ -225,7 +236,7 @@ def run_suite_parallel(config: SuiteConfig, workers: int) -> dict[str, Any]:
         return run_suite(config)
     # Fail here, before any process starts or any robot moves, if a model cannot be loaded.
     for mode in config.perceptions:
-        PerceptionFactory(mode, config.model_dir, config.dtype, threads=config.threads).prepare()
+        config.factory(mode).prepare()
     with mp.get_context("spawn").Pool(len(shares)) as pool:
         pool.map(_run_share, shares, chunksize=1)
     out = Path(config.out_dir)
@@ -293,6 +304,6 @@ def _meta(config: SuiteConfig) -> dict[str, Any]:
         commit = None
     return {"image_size": config.image_size, "attempts": config.attempts, "seed": config.seed,
             "planner": config.planner, "model_dir": config.model_dir, "dtype": config.dtype,
-            "threads": config.threads,
+            "threads": config.threads, "perception_latency": config.perception_latency, "async": config.background,
             "commit": commit, "numpy": np.__version__, "cpu": cpu_name()}
 

@@ -87,6 +87,7 @@ class SimWorld:
         self._cache = Path(self.config.cache_dir) if self.config.cache_dir else default_cache_dir()
         self._urdf_paths: dict[str, Path] = {}
         self._time_debt = 0.0
+        self.steps = 0  # physics steps taken: the simulated clock (`sim_time`)
         cid = self.client
         pb.resetSimulation(physicsClientId=cid)
         pb.setGravity(0, 0, -9.81, physicsClientId=cid)
@@ -150,6 +151,12 @@ class SimWorld:
     def step_physics(self, n: int = 1) -> None:
         for _ in range(n):
             pb.stepSimulation(physicsClientId=self.client)
+        self.steps += n
+
+    @property
+    def sim_time(self) -> float:
+        """Simulated seconds since the world was made (physics steps x time step)."""
+        return self.steps * self.config.time_step
 
     def step_time(self, seconds: float) -> None:
         """Advance physics by `seconds` (fractions of a step carry over to the next call)."""
