@@ -227,3 +227,21 @@ def test_config_is_validated():
         BackgroundConfig(reseed_iou=1.5)
     with pytest.raises(ValueError, match="seed_margin_px"):
         BackgroundConfig(seed_margin_px=-1)
+
+
+def test_thread_scheduler_runs_the_model_nicer_than_the_loop():
+    import os
+    import threading
+
+    if not hasattr(os, "getpriority"):
+        pytest.skip("no per-thread priorities on this platform")
+    here = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    scheduler = ThreadScheduler(nice=5)
+    try:
+        scheduler.submit(lambda: np.array([os.getpriority(os.PRIO_PROCESS, threading.get_native_id())]), 0, ["x"])
+        worker = int(scheduler.wait().maps[0])
+    finally:
+        scheduler.close()
+    assert worker == min(19, here + 5)
+    with pytest.raises(ValueError, match="nice"):
+        ThreadScheduler(nice=-1)

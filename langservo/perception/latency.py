@@ -16,6 +16,8 @@ still for `latency` seconds (a camera that waits for its segmenter).
 from __future__ import annotations
 
 import math
+import os
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -129,17 +131,37 @@ class SimulatedLatency:
         self._pending = None
 
 
+def _lower_priority(nice: int) -> None:
+    """Raise this thread's nice value by `nice` (Linux: per thread; torch's OpenMP workers started from it
+    inherit it). Elsewhere, or where refused, the thread keeps its priority."""
+    if nice <= 0 or not hasattr(os, "setpriority"):
+        return
+    try:
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + nice))
+    except OSError:
+        pass
+
+
 @dataclass
 class ThreadScheduler:
     """Job run on one worker thread; `clock` (default: monotonic wall time) stamps submission and readiness.
-    Torch's intra-op threads are process-wide: the caller sets them for the model (`frontends`)."""
+    Torch's intra-op threads are process-wide: the caller sets them for the model (`frontends`).
+
+    nice: the worker runs this much nicer than the control loop, so that where the two share a core the loop
+    keeps its rate and the model's latency grows instead (compensated by tracking)."""
 
     clock: Clock = time.monotonic
+    nice: int = 10
     mode: str = field(default="thread", init=False)
-    _pool: ThreadPoolExecutor = field(default_factory=lambda: ThreadPoolExecutor(1, "segmenter"), init=False,
-                                      repr=False)
+    _pool: ThreadPoolExecutor = field(init=False, repr=False)
     _future: Future | None = field(default=None, init=False, repr=False)
     _meta: tuple[int, list[str], float] | None = field(default=None, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not 0 <= int(self.nice) <= 19:
+            raise ValueError(f"ThreadScheduler.nice must be in 0..19, got {self.nice}")
+        self._pool = ThreadPoolExecutor(1, "segmenter", initializer=_lower_priority, initargs=(int(self.nice),))
 
     def now(self) -> float:
         return float(self.clock())
