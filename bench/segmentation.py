@@ -140,6 +140,19 @@ def count_gflop(fn: Callable[[], object]) -> float:
     return counter.get_total_flops() / 1e9
 
 
+def attention_gflop(vision_config: dict, image_size: int) -> float:
+    """The vision encoder's attention products (Q K^T and A V: 4 n^2 d FLOPs a layer for n tokens of width d),
+    which torch's FlopCounterMode does not count when they run in a CPU scaled-dot-product kernel."""
+    n = (image_size // vision_config["patch_size"]) ** 2 + 1
+    return 4 * n * n * vision_config["hidden_size"] * vision_config["num_hidden_layers"] / 1e9
+
+
+def sdpa_is_counted() -> bool:
+    """Whether FlopCounterMode counts torch's scaled_dot_product_attention here."""
+    q = torch.randn(1, 1, 8, 8)
+    return count_gflop(lambda: torch.nn.functional.scaled_dot_product_attention(q, q, q)) > 0
+
+
 def timed_calls(model: CLIPU2Net, image: np.ndarray, precision: str) -> dict[str, Callable[[], object]]:
     """What the benchmark times: ours and the peer end to end in fp32 and in `precision`, the vision
     encoder and decoder, K = 2 / 4 prompts (in `precision`), and the machine's GEMM rate."""
@@ -264,6 +277,8 @@ def main() -> int:
         "auto_precision": precision, "requested_precision": args.precision, "native_bf16": bf16_is_fast("cpu"),
         "vision_gflop": count_gflop(lambda: model.encode_image(px)),
     }
+    if not sdpa_is_counted():
+        res["vision_gflop"] += attention_gflop(VIT_B16_CLIP_CONFIG["vision_config"], cfg.image_size)
     if precision == "bf16":
         res.update(bf16_agreement(model, image))
     res.update(interleaved(timed_calls(model, image, precision), args.repeats))
