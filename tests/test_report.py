@@ -5,7 +5,7 @@ from langservo.pipeline.results import AttemptLog
 
 
 def _log(tmp_path):
-    log = AttemptLog(tmp_path / "results.json")
+    log = AttemptLog.for_folder(tmp_path)
     for task, mode, outcomes in [
         ("rg01", "oracle", [True]),
         ("rg02", "oracle", [False, True]),

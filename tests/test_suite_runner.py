@@ -13,6 +13,12 @@ class _Interrupt(Exception):
     pass
 
 
+def _records(folder):
+    from langservo.pipeline.results import AttemptLog
+
+    return AttemptLog.for_folder(folder).records
+
+
 def test_config_checks():
     with pytest.raises(ValueError, match="perception"):
         SuiteConfig(perceptions=("telepathy",))
@@ -45,12 +51,12 @@ def test_suite_resumes_without_redoing_finished_attempts(tmp_path):
     try:
         with pytest.raises(_Interrupt):
             run_suite(config, log=stop_after_first, world=world)
-        first = json.loads((tmp_path / "results.json").read_text())
+        first = _records(tmp_path)
         assert [(r["task"], r["attempt"]) for r in first] == [("rg01", 1)]
         summary = run_suite(config, log=lines.append, world=world)
     finally:
         world.close()
-    records = json.loads((tmp_path / "results.json").read_text())
+    records = _records(tmp_path)
     assert [(r["task"], r["attempt"]) for r in records] == [("rg01", 1), ("po03", 1)]
     assert records[0] == first[0]  # not redone
     for r in records:
@@ -86,7 +92,7 @@ def test_merge_runs_builds_one_table_and_refuses_double_modes(tmp_path):
     suite = json.loads(paths["json"].read_text())
     assert suite["modes"]["oracle"]["average_success"] == pytest.approx(0.75)
     assert suite["modes"]["classical"]["average_success"] == 0.0
-    assert len(json.loads((tmp_path / "out" / "results.json").read_text())) == 6
+    assert len(_records(tmp_path / "out")) == 6
     with pytest.raises(ValueError, match="both"):
         merge_runs([a, a], tmp_path / "out2")
 
@@ -117,15 +123,15 @@ def test_parallel_suite_matches_the_serial_one_and_resumes(tmp_path):
     parallel = SuiteConfig(perceptions=("oracle",), tasks=tasks, attempts=1, out_dir=tmp_path / "par", image_size=128)
     summary = run_suite_parallel(parallel, 2)  # real processes, one simulator each
     assert summary["targets_run"] == {"oracle": 2}
-    par = json.loads((tmp_path / "par" / "results.json").read_text())
-    ser = json.loads((tmp_path / "serial" / "results.json").read_text())
+    par = _records(tmp_path / "par")
+    ser = _records(tmp_path / "serial")
     key = lambda r: (r["task"], r["attempt"], r["seed"], r["success"], r["start"]["start_joints"],  # noqa: E731
                      r["iterations"], r["final_errors"])
     # each attempt depends on (seed, task, attempt) only: its scene and the whole run (a new simulator each,
     # so pp09 after pp01 in one process runs as pp09 alone in the other)
     assert sorted(map(key, par)) == sorted(map(key, ser))
     assert (tmp_path / "par" / "suite.md").is_file() and (tmp_path / "par" / "workers" / "2-of-2").is_dir()
-    before = (tmp_path / "par" / "workers" / "1-of-2" / "results.json").read_text()
+    before = (tmp_path / "par" / "workers" / "1-of-2" / "results.jsonl").read_text()
     run_suite_parallel(parallel, 2)  # nothing left to do: the shares' logs are kept as they were
-    assert (tmp_path / "par" / "workers" / "1-of-2" / "results.json").read_text() == before
-    assert len(json.loads((tmp_path / "par" / "results.json").read_text())) == 2
+    assert (tmp_path / "par" / "workers" / "1-of-2" / "results.jsonl").read_text() == before
+    assert len(_records(tmp_path / "par")) == 2

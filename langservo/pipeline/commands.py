@@ -192,7 +192,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
     if args.merge:
         try:
             paths = merge_runs([Path(d) for d in args.merge], Path(args.out))
-        except ValueError as exc:
+        except ValueError as exc:  # RunFolderError included: a damaged log, a folder in use
             print(f"error: {exc}", file=sys.stderr)
             return 2
         print(json.dumps({k: str(v) for k, v in paths.items()}))
@@ -201,13 +201,18 @@ def _cmd_suite(args: argparse.Namespace) -> int:
     try:
         config = SuiteConfig(perceptions=tuple(args.perception or ["oracle"]), tasks=tasks, attempts=args.attempts,
                              seed=args.seed, out_dir=Path(args.out), video=args.video, image_size=args.image_size,
-                             model_dir=args.model, dtype=args.dtype, planner=args.planner, threads=args.threads)
+                             model_dir=args.model, dtype=args.dtype, planner=args.planner, threads=args.threads,
+                             allow_code_change=args.allow_code_change)
     except (ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.workers < 1:
         print(f"error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
         return 2
+    from langservo.pipeline.lifetime import sigterm_as_interrupt
+    from langservo.pipeline.results import RunFolderError
+
+    sigterm_as_interrupt()
     try:
         if args.workers > 1:
             summary = run_suite_parallel(config, args.workers)
@@ -217,6 +222,13 @@ def _cmd_suite(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         print("stopped before the robot moved", file=sys.stderr)
         return 2
+    except RunFolderError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"interrupted: the finished attempts are in {args.out}; rerun the same command to resume",
+              file=sys.stderr)
+        return 130
     for mode, avg in summary["average_success"].items():
         print(f"{mode}: average success {100 * avg:.1f}% over {summary['targets_run'][mode]} targets")
     print(json.dumps(summary["paths"]))
@@ -280,7 +292,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     u = subparsers.add_parser("suite", help="the paper's 46-target robot-control table (resumable)",
                               description="Three attempts per target, the paper's scoring, results appended per "
-                                          "attempt to OUT/results.json (a rerun resumes), table in OUT/suite.md/.json/.png.")
+                                          "attempt to OUT/results.jsonl (a rerun with the same settings resumes), table in OUT/suite.md/.json/.png.")
     u.add_argument("--perception", action="append", choices=("model", "oracle", "classical"),
                    help="perception mode; repeat for several (default oracle)")
     u.add_argument("--tasks", action="append", metavar="IDS", help="task ids, comma separated (default all 46)")
@@ -292,7 +304,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="processes, each over an interleaved share of the targets (default 1; rerun with the "
                         "same N to resume; give --threads so that N x threads <= cores)")
     u.add_argument("--merge", nargs="+", metavar="RUN_DIR",
-                   help="run nothing: merge the results.json of these runs (one per mode) into OUT's table")
+                   help="run nothing: merge the attempt logs of these runs (one per mode) into OUT's table")
+    u.add_argument("--allow-code-change", action="store_true",
+                   help="resume OUT although its attempts ran under other code (the settings in OUT/run.json "
+                        "must match otherwise; each attempt records its commit)")
     _common(u, None)
     u.add_argument("--planner", choices=("rules", "table", "llm"), default="rules",
                    help="rules: plan from the task text (default); table: the table's constraints; "

@@ -3,11 +3,13 @@
     from langservo.pipeline.suite import SuiteConfig, run_suite
     summary = run_suite(SuiteConfig(perceptions=("oracle",), out_dir=Path("out")))
 
-Each finished attempt is appended atomically to `out_dir/results.json` (`AttemptLog`), so an
-interrupted run resumes where it stopped: a target gets attempts until its first success or three
+Each finished attempt is appended (one fsynced line) to `out_dir/results.jsonl` (`AttemptLog`), so
+an interrupted run resumes where it stopped: a target gets attempts until its first success or three
 failures (`scoring.attempts_needed`). Attempt k of a target always starts from the same scene
 (seed derived from the run seed, the task and k), so reruns are comparable. After every target
-the table is rewritten (`report.write_report`: `suite.md`, `suite.json`, `suite.png`).
+the table is rewritten (`report.write_report`: `suite.md`, `suite.json`, `suite.png`). One process
+at a time runs in a folder, and a resume must use the settings recorded in its `run.json`
+(`runfolder.RunFolder`).
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ from langservo.hardware import cpu_name
 from langservo.pipeline.environment import SimTaskEnvironment, environment_facts, make_sim_world
 from langservo.pipeline.frontends import PERCEPTION_MODES, PerceptionFactory
 from langservo.pipeline.report import write_report
-from langservo.pipeline.results import AttemptLog, write_json_atomic
+from langservo.pipeline.results import LOG_NAME, AttemptLog, write_log
+from langservo.pipeline.runfolder import RunFolder, RunSettings
 from langservo.pipeline.runner import TaskResult, TaskRunConfig, run_task
 from langservo.pipeline.scoring import attempts_needed
 from langservo.suite import TaskRow, get_task, load_tasks
@@ -50,6 +53,7 @@ class SuiteConfig:
     dtype: str = "fp32"
     planner: str = "rules"
     threads: int | None = None  # torch CPU threads for model perception (None: half the cores)
+    allow_code_change: bool = False  # resume a folder whose attempts ran under other code
     run: TaskRunConfig = field(default_factory=TaskRunConfig)
 
     def __post_init__(self) -> None:
@@ -74,7 +78,7 @@ def attempt_seed(seed: int, task_id: str, attempt: int) -> int:
 
 def attempt_record(row: TaskRow, mode: str, attempt: int, seed: int, result: TaskResult,
                    facts: dict[str, Any], planner: str, video: str | None) -> dict[str, Any]:
-    """The JSON record of one attempt (what `results.json` holds)."""
+    """The JSON record of one attempt (one line of `results.jsonl`)."""
     from langservo.planning import plan_matches
 
     plan_ok = None if result.plan is None else bool(plan_matches(result.plan, row))
@@ -121,14 +125,24 @@ def planner_row_accuracy() -> dict[int, float]:
 
 def run_suite(config: SuiteConfig, log: Callable[[str], None] = print,
               world: Any = None) -> dict[str, Any]:
-    """Run every missing attempt of `config`, appending to `out_dir/results.json`; returns the
-    report paths and per-mode averages. Attempts that fail are recorded, never raised."""
+    """Run every missing attempt of `config`, appending to `out_dir/results.jsonl`; returns the
+    report paths and per-mode averages. Attempts that fail are recorded, never raised. Raises
+    `RunFolderError` when another process runs in `out_dir`, its log is damaged or its attempts ran
+    under other settings."""
+    with RunFolder(config.out_dir) as folder:
+        attempts_log = AttemptLog.for_folder(config.out_dir)
+        meta = _meta(config)  # the commit that runs now (the tree may move on during a long run)
+        folder.check_settings(RunSettings.of(config), bool(attempts_log.records), info={"commit": meta["commit"]},
+                              allow_code_change=config.allow_code_change)
+        return _run_attempts(config, attempts_log, meta, log, world)
+
+
+def _run_attempts(config: SuiteConfig, attempts_log: AttemptLog, meta: dict[str, Any],
+                  log: Callable[[str], None], world: Any) -> dict[str, Any]:
     from langservo.pipeline.recording import VideoRecorder
     from langservo.pipeline.video import overlay_frame
 
     out = Path(config.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    attempts_log = AttemptLog(out / "results.json")
     factories = {m: PerceptionFactory(m, config.model_dir, config.dtype, threads=config.threads).prepare()
                  for m in config.perceptions}
     # Without a caller's world, every attempt gets a new simulator (about 30 ms): pybullet's state
@@ -137,7 +151,6 @@ def run_suite(config: SuiteConfig, log: Callable[[str], None] = print,
     own_world = world is None
     world = world or make_sim_world(config.image_size, config.seed)
     used = False  # has the world run an attempt yet?
-    meta = _meta(config)  # the commit that runs now (the tree may move on during a long run)
     try:
         acc = planner_row_accuracy()
         for row in config.rows():
@@ -212,46 +225,57 @@ def _run_share(config: SuiteConfig) -> None:
 
 def run_suite_parallel(config: SuiteConfig, workers: int) -> dict[str, Any]:
     """`run_suite` in `workers` processes, each with its own simulator (and model), over interleaved
-    shares of the targets; their attempts are merged into OUT/results.json and OUT's table.
+    shares of the targets; their attempts are merged into OUT/results.jsonl and OUT's table.
 
     Resumable like `run_suite` when rerun with the same `workers` (each share keeps its own log in
     OUT/workers/). Results do not depend on the number of workers: every attempt's scene comes from
     (seed, task, attempt) alone. Give model perception `threads` so that workers x threads <= cores.
     """
     import multiprocessing as mp
+    import os
+
+    from langservo.pipeline.lifetime import worker_init
 
     shares = worker_shares(config, workers)
     if len(shares) == 1:
         return run_suite(config)
-    # Fail here, before any process starts or any robot moves, if a model cannot be loaded.
-    for mode in config.perceptions:
-        PerceptionFactory(mode, config.model_dir, config.dtype, threads=config.threads).prepare()
-    with mp.get_context("spawn").Pool(len(shares)) as pool:
-        pool.map(_run_share, shares, chunksize=1)
-    out = Path(config.out_dir)
-    merged = AttemptLog(out / "results.json")
-    merged.records = [r for share in shares for r in AttemptLog(Path(share.out_dir) / "results.json").records]
-    write_json_atomic(merged.path, merged.records)
-    acc = planner_row_accuracy()
-    meta = {**_meta(config), "workers": len(shares)}
-    paths = write_report(merged, out, planner_row_acc=acc, meta=_run_meta(merged, meta))
+    with RunFolder(config.out_dir) as folder:
+        out = Path(config.out_dir)
+        merged = AttemptLog.for_folder(out)
+        meta = {**_meta(config), "workers": len(shares)}
+        folder.check_settings(RunSettings.of(config), bool(merged.records), info={"commit": meta["commit"]},
+                              allow_code_change=config.allow_code_change)
+        # Fail here, before any process starts or any robot moves, if a model cannot be loaded.
+        for mode in config.perceptions:
+            PerceptionFactory(mode, config.model_dir, config.dtype, threads=config.threads).prepare()
+        # Workers die with this process (killed included); leaving the block (Ctrl-C, SIGTERM) stops them.
+        with mp.get_context("spawn").Pool(len(shares), initializer=worker_init, initargs=(os.getpid(),)) as pool:
+            pool.map(_run_share, shares, chunksize=1)
+        records = [r for share in shares for r in AttemptLog.for_folder(share.out_dir).records]
+        write_log(out / LOG_NAME, records)
+        merged = AttemptLog.for_folder(out)
+        acc = planner_row_accuracy()
+        paths = write_report(merged, out, planner_row_acc=acc, meta=_run_meta(merged, meta))
     return _summary(merged, acc, meta, paths)
 
 
 def merge_runs(run_dirs: Sequence[Path], out_dir: Path, meta: dict[str, Any] | None = None) -> dict[str, Path]:
     """One table from several runs (e.g. one folder per perception mode): their attempts are
-    collected into `out_dir/results.json` and `out_dir/suite.{md,json,png}` are written.
+    collected into `out_dir/results.jsonl` and `out_dir/suite.{md,json,png}` are written.
 
-    A mode that appears in more than one run is refused (its attempts would be counted twice).
+    A mode that appears in more than one run is refused (its attempts would be counted twice). Runs
+    written before the JSON Lines log (a `results.json`) are read as well.
     """
+    import json
+
     out_dir = Path(out_dir)
     records: list[dict[str, Any]] = []
     seen: dict[str, Path] = {}
     runs_meta: dict[str, Any] = {}
     for d in run_dirs:
-        log = AttemptLog(Path(d) / "results.json")
+        log = AttemptLog.for_folder(d)
         if not log.records:
-            raise ValueError(f"{d} has no attempts (no results.json or an empty one)")
+            raise ValueError(f"{d} has no attempts (no {LOG_NAME} or results.json, or an empty one)")
         for mode in log.perceptions():
             if mode in seen:
                 raise ValueError(f"perception {mode!r} is in both {seen[mode]} and {d}; merge one run per mode")
@@ -259,16 +283,11 @@ def merge_runs(run_dirs: Sequence[Path], out_dir: Path, meta: dict[str, Any] | N
         records.extend(log.records)
         summary_path = Path(d) / "suite.json"
         if summary_path.is_file():
-            import json
-
             runs_meta[str(d)] = json.loads(summary_path.read_text(encoding="utf-8")).get("meta", {})
-    merged = AttemptLog(out_dir / "results.json")
-    merged.records = []
-    for r in records:
-        merged.records.append(r)
-    write_json_atomic(merged.path, merged.records)
-    return write_report(merged, out_dir, planner_row_acc=planner_row_accuracy(),
-                        meta={**(meta or {}), "runs": runs_meta})
+    with RunFolder(out_dir):
+        write_log(out_dir / LOG_NAME, records)
+        return write_report(AttemptLog.for_folder(out_dir), out_dir, planner_row_acc=planner_row_accuracy(),
+                            meta={**(meta or {}), "runs": runs_meta})
 
 
 def _run_meta(log: AttemptLog, meta: dict[str, Any]) -> dict[str, Any]:
