@@ -106,3 +106,45 @@ def test_servo_writes_video_plot_and_log(tmp_path, capsys):
     log = json.loads((out / "servo.json").read_text())
     assert log["success"] is True and log["scene"] == "rg01"
     assert log["stages"][0]["servo"]["converged"] and log["outputs"]["video"].endswith("servo.mp4")
+
+
+def test_servo_outputs_are_checked_before_the_robot_moves(tmp_path, capsys, no_sim):
+    """Issue 21 item 4: `--out existing_file.png` ran the whole task, then failed; `--video x.avi` failed."""
+    existing = tmp_path / "existing_file.png"
+    existing.write_bytes(b"x")
+    base = ["servo", "--task", "grasp the apple", "--perception", "oracle"]
+    cases = [(["--out", str(existing)], "is a file, not a folder"),
+             (["--out", str(tmp_path / "o"), "--video", str(tmp_path / "x.avi")], "must end in .mp4 or .gif"),
+             (["--out", str(existing / "sub")], "cannot create the output folder"),
+             (["--out", str(tmp_path / "o"), "--video", str(tmp_path / "o")], "is a folder")]
+    (tmp_path / "o").mkdir()
+    cases[-1][0][-1] = str(tmp_path / "v.mp4")
+    (tmp_path / "v.mp4").mkdir()
+    for extra, message in cases:
+        assert main(base + extra) == 2
+        err = capsys.readouterr().err
+        assert message in err and "stopped before the robot moved" in err and "Traceback" not in err
+
+
+def test_ctrl_c_during_a_stage_leaves_a_valid_log_marked_interrupted(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("pybullet")
+    import langservo.pipeline.video as video
+
+    real, calls = video.overlay_frame, []
+
+    def overlay_then_interrupt(ev):
+        calls.append(ev.stage)
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        return real(ev)
+
+    monkeypatch.setattr(video, "overlay_frame", overlay_then_interrupt)
+    out = tmp_path / "run"
+    code = main(["servo", "--task", "grasp the apple", "--perception", "oracle", "--image-size", "128",
+                 "--view", "top", "--out", str(out)])
+    assert code == 130
+    assert "interrupted in the grasp stage" in capsys.readouterr().err
+    log = json.loads((out / "servo.json").read_text())
+    assert log["status"] == "interrupted" and log["failed_stage"] == "grasp" and log["success"] is False
+    assert log["stages"][0]["name"] == "grasp" and "interrupted" in log["stages"][0]["note"]
+    assert log["outputs"]["video"].endswith("servo.mp4") and (out / "servo.mp4").stat().st_size > 0

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 import time
@@ -79,45 +80,103 @@ def _stage_line(stage: Any) -> str:
     return f"[{stage.name}] {constraints} on {', '.join(stage.prompts.values())}: {servo}{prim} ({stage.duration_s:.1f} s)"
 
 
+def check_outputs(out_dir: Path, video: Path | None) -> str | None:
+    """What is wrong with the output paths (None when they can be written; nothing is created): checked
+    before the robot moves, so that a finished run is never lost to an unwritable path."""
+    from langservo.pipeline.recording import VIDEO_SUFFIXES
+
+    if out_dir.exists() and not out_dir.is_dir():
+        return f"--out {out_dir} is a file, not a folder; give a folder for servo.json, the plots and the video"
+    if video is not None:
+        if video.suffix.lower() not in VIDEO_SUFFIXES:
+            return f"--video {video} must end in {' or '.join(VIDEO_SUFFIXES)} (or pass --no-video)"
+        if video.is_dir():
+            return f"--video {video} is a folder; give a file name ending in {' or '.join(VIDEO_SUFFIXES)}"
+    for folder in [out_dir] + ([] if video is None else [video.parent]):
+        existing = next(p for p in [folder, *folder.absolute().parents] if p.exists())  # what mkdir starts from
+        if not existing.is_dir():
+            return f"cannot create the output folder {folder}: {existing} is a file"
+        if not os.access(existing, os.W_OK | os.X_OK):
+            return f"cannot write into {existing}; choose another --out / --video"
+    return None
+
+
+def _servo_log(task_text: str, row: Any, args: argparse.Namespace, facts: Any, result: Any, status: str,
+               paths: dict[str, Any]) -> dict[str, Any]:
+    """servo.json's content; `status` is "running" (written after each stage), "interrupted" or "done"."""
+    return {"task_text": task_text, "scene": row.id, "perception": args.perception, "seed": args.seed,
+            "image_size": args.image_size, "status": status, "start": facts, **result.to_dict(), "outputs": paths}
+
+
+def _write_outputs(out_dir: Path, row: Any, result: Any, recorder: Any) -> dict[str, Any]:
+    """The video and one error plot per servoed stage; returns their paths (and the log's)."""
+    from langservo.control import plot_history
+
+    paths: dict[str, Any] = {"video": None, "plots": [], "log": str(out_dir / "servo.json")}
+    if recorder is not None:
+        written = recorder.write()
+        paths["video"] = None if written is None else str(written)
+    for stage in result.stages:
+        if stage.servo is not None and stage.servo.history:
+            png = out_dir / f"errors_{stage.name}.png"
+            plot_history(stage.servo.history, png, parts=stage.parts,
+                         title=f"{row.id} {stage.name}: " + " ".join(c.kind for c in stage.constraints))
+            paths["plots"].append(str(png))
+    return paths
+
+
+def _prepare(args: argparse.Namespace, task_text: str, out_dir: Path, video: Path | None) -> tuple[Any, Any, Any]:
+    """(perception factory, planner, scene row), or ValueError / PerceptionSetupError saying what is wrong;
+    nothing has moved yet."""
+    from langservo.pipeline.frontends import PerceptionFactory
+
+    problem = check_outputs(out_dir, video)
+    if problem is not None:
+        raise ValueError(problem)
+    # The model first: an unreadable model folder stops here, before any scene or arm motion.
+    factory = PerceptionFactory(args.perception, args.model, args.dtype, threads=args.threads).prepare()
+    planner = _planner(args)
+    try:
+        row = task_row_for(task_text)
+    except ValueError:
+        # A reworded task: plan it (text only) to find the scene with the same prompts. The
+        # attempt plans again with the first camera image, as the paper's planner does.
+        try:
+            plan_for_scene = planner.plan(task_text)
+        except Exception as exc:  # noqa: BLE001 - any planner failure: say so and stop
+            raise ValueError(f"cannot plan {task_text!r}: {exc}") from exc
+        row = task_row_for(task_text, plan_for_scene)
+    return factory, planner, row
+
+
 def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: Path | None) -> tuple[int, dict]:
-    """Plan, build the scene, servo, record; returns (exit code, JSON log)."""
+    """Plan, build the scene, servo, record; returns (exit code, JSON log). servo.json is written after
+    every stage and on Ctrl-C (status "interrupted", the stage it stopped in named)."""
     from tqdm import tqdm
 
     from langservo.pipeline.environment import SimTaskEnvironment, make_sim_world
-    from langservo.pipeline.frontends import PerceptionFactory, PerceptionSetupError
+    from langservo.pipeline.frontends import PerceptionSetupError
     from langservo.pipeline.recording import VideoRecorder
     from langservo.pipeline.results import write_json_atomic
-    from langservo.pipeline.runner import TaskRunConfig, run_task
+    from langservo.pipeline.runner import RunInterrupted, TaskResult, TaskRunConfig, run_task
     from langservo.pipeline.video import overlay_frame
 
-    # The model first: an unreadable model folder stops here, before any scene or arm motion.
     try:
-        factory = PerceptionFactory(args.perception, args.model, args.dtype, threads=args.threads).prepare()
-    except PerceptionSetupError as exc:
+        factory, planner, row = _prepare(args, task_text, out_dir, video)
+    except (ValueError, PerceptionSetupError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         print("stopped before the robot moved", file=sys.stderr)
         return 2, {}
-    try:
-        planner = _planner(args)
-        try:
-            row = task_row_for(task_text)
-        except ValueError:
-            # A reworded task: plan it (text only) to find the scene with the same prompts. The
-            # attempt plans again with the first camera image, as the paper's planner does.
-            try:
-                plan_for_scene = planner.plan(task_text)
-            except Exception as exc:  # noqa: BLE001 - any planner failure: say so and stop
-                raise ValueError(f"cannot plan {task_text!r}: {exc}") from exc
-            row = task_row_for(task_text, plan_for_scene)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2, {}
+    out_dir.mkdir(parents=True, exist_ok=True)
     config = TaskRunConfig()
     world = make_sim_world(args.image_size, args.seed)
+    recorder = VideoRecorder(video) if video is not None else None
+    bars: dict[str, Any] = {}
+    done: list[Any] = []
+    log_path = out_dir / "servo.json"
     try:
         env = SimTaskEnvironment.reset(world, row.id, args.seed, view=args.view)
-        recorder = VideoRecorder(video) if video is not None else None
-        bars: dict[str, Any] = {}
+        facts = env.describe()
 
         def on_step(ev: Any) -> None:
             bar = bars.get(ev.stage)
@@ -136,44 +195,46 @@ def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: P
             if stage.name in bars:
                 bars[stage.name].close()
             print(_stage_line(stage), flush=True)
+            done.append(stage)
+            partial = TaskResult(False, f"running: {stage.name} stage done", None, list(done))
+            write_json_atomic(log_path, _servo_log(task_text, row, args, facts, partial, "running", {}))
 
         print(f"task: {task_text!r} -> scene {row.id} ({row.target}), {env.scene.view} view, "
               f"perception {args.perception}", flush=True)
-        result = run_task(task_text, env, factory.for_env(env), planner=planner, config=config,
-                          on_step=on_step, on_stage=on_stage)
+        status = "done"
+        try:
+            result = run_task(task_text, env, factory.for_env(env), planner=planner, config=config,
+                              on_step=on_step, on_stage=on_stage)
+        except RunInterrupted as stop:
+            result, status = stop.result, "interrupted"
         for bar in bars.values():
             bar.close()
-        facts = env.describe()
     finally:
         world.close()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths: dict[str, Any] = {"video": None, "plots": [], "log": str(out_dir / "servo.json")}
-    if recorder is not None:
-        written = recorder.write()
-        paths["video"] = None if written is None else str(written)
-    from langservo.control import plot_history
-
-    for stage in result.stages:
-        if stage.servo is not None and stage.servo.history:
-            png = out_dir / f"errors_{stage.name}.png"
-            plot_history(stage.servo.history, png, parts=stage.parts,
-                         title=f"{row.id} {stage.name}: " + " ".join(c.kind for c in stage.constraints))
-            paths["plots"].append(str(png))
-    record = {"task_text": task_text, "scene": row.id, "perception": args.perception, "seed": args.seed,
-              "image_size": args.image_size, "start": facts, **result.to_dict(), "outputs": paths}
-    write_json_atomic(out_dir / "servo.json", record)
+    record = _servo_log(task_text, row, args, facts, result, status, _write_outputs(out_dir, row, result, recorder))
+    write_json_atomic(log_path, record)
+    if status == "interrupted":
+        print(f"interrupted in the {result.failed_stage} stage; log: {log_path}", file=sys.stderr)
+        return 130, record
     verdict = "success" if result.success else "FAILED"
     print(f"{verdict}: {result.reason}")
-    print(f"video: {paths['video'] or '(none)'}")
-    print(f"plot: {', '.join(paths['plots']) or '(none: no servo iterations)'}")
-    print(f"log: {paths['log']}")
+    print(f"video: {record['outputs']['video'] or '(none)'}")
+    print(f"plot: {', '.join(record['outputs']['plots']) or '(none: no servo iterations)'}")
+    print(f"log: {log_path}")
     return (0 if result.success else 1), record
 
 
 def _cmd_servo(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else DEFAULT_SERVO_OUT / time.strftime("%Y%m%d-%H%M%S")
     video = Path(args.video) if args.video else (None if args.no_video else out / "servo.mp4")
-    code, _ = servo_once(args, args.task, out, video)
+    from langservo.pipeline.lifetime import sigterm_as_interrupt
+
+    sigterm_as_interrupt()  # `kill` leaves a log as Ctrl-C does
+    try:
+        code, _ = servo_once(args, args.task, out, video)
+    except KeyboardInterrupt:
+        print("interrupted before the task started", file=sys.stderr)
+        return 130
     return code
 
 

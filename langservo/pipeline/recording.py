@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".gif")
+
 
 @dataclass
 class VideoRecorder:
@@ -26,7 +28,7 @@ class VideoRecorder:
 
     def __post_init__(self) -> None:
         self.path = Path(self.path)
-        if self.path.suffix.lower() not in (".mp4", ".gif"):
+        if self.path.suffix.lower() not in VIDEO_SUFFIXES:
             raise ValueError(f"video path {self.path} must end in .mp4 or .gif")
 
     def add(self, frame: np.ndarray) -> None:

@@ -265,6 +265,15 @@ class TaskResult:
         }
 
 
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM made KeyboardInterrupt) during `run_task`: `result` holds what ran, the stage it
+    stopped in marked "interrupted". A KeyboardInterrupt still, so a suite stops and records nothing."""
+
+    def __init__(self, result: "TaskResult") -> None:
+        super().__init__(result.reason)
+        self.result = result
+
+
 class _AttemptFailed(Exception):
     """Ends an attempt with a reason (internal control flow of `run_task`)."""
 
@@ -618,6 +627,11 @@ def run_task(
         return _finish(plan, stages, env, t0)
     except _AttemptFailed as failed:
         return TaskResult(False, failed.reason, plan, stages, time.perf_counter() - t0, failed.stage)
+    except KeyboardInterrupt as stop:
+        if stages and stages[-1].name == current:
+            stages[-1].note = "; ".join(filter(None, [stages[-1].note, "interrupted"]))
+        raise RunInterrupted(TaskResult(False, f"interrupted in the {current} stage", plan, stages,
+                                        time.perf_counter() - t0, current)) from stop
     except Exception as exc:  # anything inside an attempt is recorded, never raised to the suite
         return TaskResult(False, f"error in the {current} stage: {type(exc).__name__}: {exc}", plan, stages,
                           time.perf_counter() - t0, current, traceback.format_exc())
