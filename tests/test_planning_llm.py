@@ -120,7 +120,7 @@ def test_gives_up_after_max_retries(server):
 def test_http_500_is_a_clear_error(server):
     server.queue((500, {"error": {"message": "model overloaded"}}, 0.0))
     with pytest.raises(LLMRequestError, match=r"HTTP 500.*model overloaded"):
-        planner_for(server).plan("grasp the apple")
+        planner_for(server, http_retries=0).plan("grasp the apple")
 
 
 def test_wrong_response_shape(server):
@@ -147,7 +147,7 @@ def test_unreachable_server():
 
 def test_fallback_to_rules(server):
     server.queue((500, {"error": "down"}, 0.0))
-    plan = planner_for(server, fallback="rules").plan("grasp the carrot")
+    plan = planner_for(server, fallback="rules", http_retries=0).plan("grasp the carrot")
     assert plan.grasp_kinds == {"p2l", "par"}
     assert plan.origin.startswith("llm (fell back to rules") and "HTTP 500" in plan.origin
     server.queue("garbage", "garbage")
@@ -155,7 +155,7 @@ def test_fallback_to_rules(server):
     assert plan.context == "pull-open"
     server.queue((500, {"error": "down"}, 0.0))
     with pytest.raises(LLMError, match="fallback could not plan it either"):
-        planner_for(server, fallback="rules").plan("dance a jig")
+        planner_for(server, fallback="rules", http_retries=0).plan("dance a jig")
 
 
 def test_settings_from_environment_and_missing_config():

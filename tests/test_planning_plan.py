@@ -93,3 +93,32 @@ def test_bad_json_is_a_validation_error():
         Plan.from_json("[1, 2]")
     with pytest.raises(PlanValidationError, match="context: missing"):
         Plan.from_json("{}")
+
+
+def test_an_instruction_over_the_length_limit_is_refused_by_every_planner():
+    """Issue 21 item 8: a 12 KB instruction was planned with the whole text as the target prompt."""
+    from langservo.planning import LLMPlanner, LLMSettings, RulePlanner
+
+    text = "grasp the " + "very " * 2400 + "red apple"
+    with pytest.raises(ValueError, match="characters long, over the limit of 300"):
+        RulePlanner().plan(text)
+    llm = LLMPlanner(LLMSettings.resolve(base_url="http://127.0.0.1:9/v1", env={}), fallback="rules")
+    with pytest.raises(ValueError, match="over the limit of 300"):
+        llm.plan(text)  # refused before any request, and not handed to the fallback
+    with pytest.raises(PlanValidationError, match="prompts.target: 130 characters"):
+        Plan("reach-and-grasp", Prompts(target="x" * 130), [ConstraintSpec("p2p", "gripper", "target")])
+
+
+def test_the_carried_object_cannot_be_its_own_container(capsys):
+    """"put the lemon in the lemon" was planned with the lemon carried into itself."""
+    from langservo.cli import main
+    from langservo.planning import RulePlanner
+
+    with pytest.raises(PlanValidationError, match="the carried object 'the lemon' is also the target"):
+        RulePlanner().plan("put the lemon in the lemon")
+    data = Plan.from_task_row(get_task("pp02")).to_dict()
+    data["prompts"] = {"carried": "the Lemon", "target": "the  lemon"}
+    with pytest.raises(PlanValidationError, match="prompts.carried"):
+        Plan.from_dict(data)
+    assert main(["plan", "put the lemon in the lemon"]) == 1
+    assert "is also the target" in capsys.readouterr().err

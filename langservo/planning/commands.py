@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 from typing import Any
 
 from langservo.planning.evaluation import plan_eval
@@ -43,8 +42,10 @@ def planner_from_args(args: argparse.Namespace) -> Any:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     try:
-        if args.image and not Path(args.image).is_file():
-            raise FileNotFoundError(f"image file {args.image} does not exist")
+        if args.image:
+            from langservo.imagefile import open_rgb
+
+            open_rgb(args.image)  # whichever planner: a missing file or a non-image is an error here
         planner = planner_from_args(args)
         plan = planner.plan(args.text, args.image)
     except (ValueError, KeyError, FileNotFoundError, LLMError) as exc:

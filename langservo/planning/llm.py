@@ -3,26 +3,30 @@
 Sends the first image (PNG, base64 data URL) and the task text to ``POST {base_url}/chat/completions``
 (the OpenAI API, or a local server such as vLLM or Ollama's ``/v1``), asks for one JSON object that
 matches the `Plan` schema, validates it and, when it is not valid, asks again with the validation
-error (up to `max_retries` times). Timeouts and HTTP errors raise `LLMRequestError` with the URL and
-the server's message; with ``fallback="rules"`` the rule planner answers instead.
+error (up to `max_retries` times). One deadline covers a whole request; HTTP 429/5xx are asked again
+after Retry-After or a backoff. Timeouts, transport faults, oversize answers and HTTP errors raise
+`LLMRequestError` with the URL and the server's message; with ``fallback="rules"`` the rule planner
+answers instead.
 
 Settings come from the options first, then the environment:
 model ``LANGSERVO_LLM_MODEL`` (default "gpt-4o", the paper's), base URL ``LANGSERVO_LLM_BASE_URL`` or
 ``OPENAI_BASE_URL`` (default the OpenAI API when an API key is set), API key ``OPENAI_API_KEY``
-(optional for local servers). Only the standard library is used (urllib).
+(optional for local servers). Only the standard library is used (http.client).
 """
 
 from __future__ import annotations
 
 import base64
+import email.utils
+import http.client
 import io
 import json
 import logging
 import os
 import re
 import socket
-import urllib.error
-import urllib.request
+import time
+import urllib.parse
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from langservo.geometry.spec import CONSTRAINT_KINDS
-from langservo.planning.plan import CONTEXT_PRIMITIVES, Plan, PlanValidationError
+from langservo.planning.plan import CONTEXT_PRIMITIVES, Plan, PlanValidationError, check_instruction
 from langservo.planning.rules import RulePlanner
 from langservo.suite import CONTEXTS
 
@@ -70,6 +74,8 @@ class LLMSettings:
     temperature: float = 0.0
     max_tokens: int = 600
     json_mode: bool = True  # send response_format={"type": "json_object"} (OpenAI, vLLM, Ollama support it)
+    http_retries: int = 3  # re-asks after HTTP 429 / 5xx, within the same deadline
+    max_answer_bytes: int = 4 << 20  # a plan is a few hundred bytes; a larger answer is a fault
 
     def __post_init__(self) -> None:
         if not self.base_url.startswith(("http://", "https://")):
@@ -78,6 +84,10 @@ class LLMSettings:
             raise LLMConfigError(f"timeout must be positive, got {self.timeout_s}")
         if self.max_retries < 0:
             raise LLMConfigError(f"max_retries must be >= 0, got {self.max_retries}")
+        if self.http_retries < 0:
+            raise LLMConfigError(f"http_retries must be >= 0, got {self.http_retries}")
+        if self.max_answer_bytes < 1024:
+            raise LLMConfigError(f"max_answer_bytes must be >= 1024, got {self.max_answer_bytes}")
 
     @property
     def url(self) -> str:
@@ -147,14 +157,12 @@ def encode_image(image: Any) -> str:
     """A PNG data URL of an image: (H,W,3) / (H,W) uint8 array, a PIL image, or a file path."""
     from PIL import Image
 
+    from langservo.imagefile import open_rgb, to_rgb8
+
     if isinstance(image, (str, Path)):
-        path = Path(image)
-        if not path.is_file():
-            raise FileNotFoundError(f"image file {path} does not exist")
-        pil = Image.open(path)
-        pil.load()
+        pil = open_rgb(image)  # 16-bit scaled to 8, a pixel-count limit, ImageFileError for a non-image
     elif isinstance(image, Image.Image):
-        pil = image
+        pil = image if image.mode in ("RGB", "RGBA", "L") else to_rgb8(image)
     else:
         arr = np.asarray(image)
         if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[2] not in (3, 4)):
@@ -199,8 +207,103 @@ def extract_json(content: str) -> Any:
 
 
 # ---------------------------------------------------------------------------- transport
+RETRY_STATUS = frozenset({429, 500, 502, 503, 504})  # busy or failing servers: ask again after a pause
+MAX_BACKOFF_S = 8.0
+
+
+@dataclass(frozen=True)
+class _Answer:
+    status: int
+    reason: str
+    retry_after: str | None
+    body: bytes
+
+
+def _remaining(deadline: float, settings: LLMSettings) -> float:
+    left = deadline - time.monotonic()
+    if left <= 0:
+        raise LLMRequestError(f"{settings.url} did not answer within {settings.timeout_s:g} s (timeout of the whole "
+                              "request, retries included); raise --timeout or check the server")
+    return left
+
+
+def _read_capped(response: http.client.HTTPResponse, sock: Any, deadline: float, settings: LLMSettings) -> bytes:
+    """The body, read in chunks under the request's deadline and size cap (a drip or a flood stops)."""
+    cap = settings.max_answer_bytes
+    length = response.getheader("Content-Length")
+    expected = int(length) if length and length.strip().isdigit() else None
+    if expected is not None and expected > cap:
+        raise LLMRequestError(f"{settings.url} announced a {expected} byte answer, over the {cap} byte limit")
+    chunks: list[bytes] = []
+    size = 0
+    while True:
+        if sock is not None:
+            sock.settimeout(_remaining(deadline, settings))
+        chunk = response.read1(65536)
+        if not chunk:
+            break
+        size += len(chunk)
+        if size > cap:
+            raise LLMRequestError(f"{settings.url} sent more than the {cap} byte limit of an answer")
+        chunks.append(chunk)
+    if expected is not None and size < expected:
+        raise LLMRequestError(f"{settings.url} closed the connection after {size} of {expected} bytes (a cut answer)")
+    return b"".join(chunks)
+
+
+def _post_once(settings: LLMSettings, payload: bytes, headers: dict[str, str], deadline: float) -> _Answer:
+    """One HTTP POST under `deadline`; transport failures of any kind raise `LLMRequestError`."""
+    parts = urllib.parse.urlsplit(settings.url)
+    kind = http.client.HTTPSConnection if parts.scheme == "https" else http.client.HTTPConnection
+    conn = kind(parts.hostname or "", parts.port, timeout=_remaining(deadline, settings))
+    path = parts.path + (f"?{parts.query}" if parts.query else "")
+    try:
+        conn.request("POST", path or "/", body=payload, headers=headers)
+        conn.sock.settimeout(_remaining(deadline, settings))
+        response = conn.getresponse()
+        body = _read_capped(response, conn.sock, deadline, settings)
+        return _Answer(response.status, response.reason, response.getheader("Retry-After"), body)
+    except (TimeoutError, socket.timeout):
+        raise LLMRequestError(f"{settings.url} did not answer within {settings.timeout_s:g} s (timeout of the whole "
+                              "request); raise --timeout or check the server") from None
+    except ConnectionRefusedError as exc:
+        raise LLMRequestError(f"cannot reach {settings.url}: {exc}; is the server running and the URL right?") from None
+    except (http.client.HTTPException, OSError) as exc:  # resets, cut answers, bad status lines, DNS, TLS
+        raise LLMRequestError(f"connection to {settings.url} failed: {type(exc).__name__}: {exc}") from None
+    finally:
+        conn.close()
+
+
+def _retry_wait(answer: _Answer, attempt: int) -> float:
+    """Seconds to wait before asking again: the server's Retry-After (seconds or an HTTP date), else
+    exponential backoff from 0.5 s."""
+    if answer.retry_after:
+        value = answer.retry_after.strip()
+        if value.isdigit():
+            return float(value)
+        try:
+            when = email.utils.parsedate_to_datetime(value)
+            return max(0.0, when.timestamp() - time.time())
+        except (TypeError, ValueError):
+            pass
+    return min(MAX_BACKOFF_S, 0.5 * 2**attempt)
+
+
+def _http_error(settings: LLMSettings, answer: _Answer) -> LLMRequestError:
+    detail = answer.body.decode("utf-8", "replace")[:500].strip()
+    return LLMRequestError(
+        f"{settings.url} answered HTTP {answer.status} {answer.reason}: {detail or '(no body)'}"
+        + (" (check --api-key / OPENAI_API_KEY)" if answer.status in (401, 403) else "")
+        + (f" (is the model {settings.model!r} served there? set --model)" if answer.status == 404 else "")
+    )
+
+
 def post_chat(settings: LLMSettings, messages: list[dict[str, Any]]) -> str:
-    """One chat-completions call; the first choice's message content. `LLMRequestError` on failure."""
+    """One chat-completions call; the first choice's message content. `LLMRequestError` on failure.
+
+    One deadline (`timeout_s`) covers the whole call, retries included; HTTP 429 and 5xx are asked again
+    (up to `http_retries` times, after Retry-After or a backoff that fits the deadline); other 4xx are not.
+    """
     body: dict[str, Any] = {
         "model": settings.model,
         "messages": messages,
@@ -212,31 +315,29 @@ def post_chat(settings: LLMSettings, messages: list[dict[str, Any]]) -> str:
     headers = {"Content-Type": "application/json", "Accept": "application/json"}
     if settings.api_key:
         headers["Authorization"] = f"Bearer {settings.api_key}"
-    request = urllib.request.Request(settings.url, data=json.dumps(body).encode("utf-8"), headers=headers, method="POST")
-    try:
-        with urllib.request.urlopen(request, timeout=settings.timeout_s) as response:
-            raw = response.read()
-    except urllib.error.HTTPError as exc:
-        detail = exc.read().decode("utf-8", "replace")[:500].strip()
-        raise LLMRequestError(
-            f"{settings.url} answered HTTP {exc.code} {exc.reason}: {detail or '(no body)'}"
-            + (" (check --api-key / OPENAI_API_KEY)" if exc.code in (401, 403) else "")
-            + (f" (is the model {settings.model!r} served there? set --model)" if exc.code == 404 else "")
-        ) from None
-    except (TimeoutError, socket.timeout):
-        raise LLMRequestError(
-            f"{settings.url} did not answer within {settings.timeout_s:g} s (timeout); raise the timeout or check the server"
-        ) from None
-    except urllib.error.URLError as exc:
-        if isinstance(exc.reason, (TimeoutError, socket.timeout)):
-            raise LLMRequestError(f"{settings.url} did not answer within {settings.timeout_s:g} s (timeout)") from None
-        raise LLMRequestError(f"cannot reach {settings.url}: {exc.reason}; is the server running and the URL right?") from None
-    except OSError as exc:  # connection reset mid-answer and the like
-        raise LLMRequestError(f"connection to {settings.url} failed: {exc}") from None
+    payload = json.dumps(body).encode("utf-8")
+    deadline = time.monotonic() + settings.timeout_s
+    for attempt in range(settings.http_retries + 1):
+        answer = _post_once(settings, payload, headers, deadline)
+        if answer.status < 300:
+            break
+        if answer.status not in RETRY_STATUS or attempt == settings.http_retries:
+            raise _http_error(settings, answer)
+        wait = _retry_wait(answer, attempt)
+        if wait >= deadline - time.monotonic():
+            raise LLMRequestError(f"{_http_error(settings, answer)}; asked to retry in {wait:g} s, past the "
+                                  f"{settings.timeout_s:g} s deadline")
+        log.warning("%s answered HTTP %d; asking again in %.1f s", settings.url, answer.status, wait)
+        time.sleep(wait)
+    return _content(settings, answer.body)
+
+
+def _content(settings: LLMSettings, raw: bytes) -> str:
+    """choices[0].message.content of a chat-completions answer."""
     try:
         data = json.loads(raw)
         content = data["choices"][0]["message"]["content"]
-    except (json.JSONDecodeError, KeyError, IndexError, TypeError):
+    except (ValueError, KeyError, IndexError, TypeError):
         raise LLMRequestError(
             f"{settings.url} did not answer in the chat-completions format (no choices[0].message.content): "
             f"{raw[:300].decode('utf-8', 'replace')!r}"
@@ -287,8 +388,7 @@ class LLMPlanner:
 
     def ask(self, text: str, image: Any = None) -> Plan:
         """Query the model, retrying with the validation error; no fallback."""
-        if not isinstance(text, str) or not text.strip():
-            raise ValueError("the task text is empty")
+        text = check_instruction(text)
         messages: list[dict[str, Any]] = [
             {"role": "system", "content": system_prompt()},
             user_message(text.strip(), image),

@@ -43,8 +43,25 @@ PRIMITIVES: tuple[str, ...] = tuple(CONTEXT_PRIMITIVES.values())
 # Contexts where an object is carried to a target (object-object interaction).
 CARRY_CONTEXTS: frozenset[str] = frozenset({"pick-and-place", "grasp-and-pour"})
 
+# An instruction names one task in a sentence (the suite's longest is 51 characters); a longer text is
+# not one, and the rule planner would make it a prompt. Prompts are short referring expressions.
+MAX_INSTRUCTION_CHARS = 300
+MAX_PROMPT_CHARS = 120
+
 # Which feature source each stage's constraints bind (see langservo.geometry.spec).
 STAGE_SOURCE: dict[str, str] = {"grasp_constraints": "gripper", "place_constraints": "carried"}
+
+
+def check_instruction(text: Any) -> str:
+    """`text` stripped, or ValueError when it is not a string, empty, or over MAX_INSTRUCTION_CHARS."""
+    if not isinstance(text, str):
+        raise TypeError(f"the instruction must be a string, got {type(text).__name__}")
+    if not text.strip():
+        raise ValueError("the instruction is empty")
+    if len(text.strip()) > MAX_INSTRUCTION_CHARS:
+        raise ValueError(f"the instruction is {len(text.strip())} characters long, over the limit of "
+                         f"{MAX_INSTRUCTION_CHARS}: give one task in one sentence, e.g. 'put the lemon in the bowl'")
+    return text.strip()
 
 
 class PlanValidationError(ValueError):
@@ -103,6 +120,13 @@ class Plan:
         carried = self.prompts.carried
         if carried is not None and (not isinstance(carried, str) or not carried.strip()):
             raise PlanValidationError("prompts.carried", "empty carried-object prompt (l1); give a phrase or null")
+        for name, phrase in (("target", self.prompts.target), ("carried", carried)):
+            if phrase is not None and len(phrase) > MAX_PROMPT_CHARS:
+                raise PlanValidationError(f"prompts.{name}", f"{len(phrase)} characters, over the limit of "
+                                          f"{MAX_PROMPT_CHARS}; a prompt is a short phrase such as 'the red mug'")
+        if carried is not None and " ".join(carried.lower().split()) == " ".join(self.prompts.target.lower().split()):
+            raise PlanValidationError("prompts.carried", f"the carried object {carried!r} is also the target; "
+                                      "an object cannot be put in or poured onto itself: name another target")
         if self.interaction not in INTERACTIONS:
             raise PlanValidationError(
                 "interaction", f"unknown interaction {self.interaction!r}; expected one of {', '.join(INTERACTIONS)}"

@@ -23,7 +23,7 @@ from typing import Any
 
 from langservo.geometry.spec import ConstraintSpec
 from langservo.planning.kinds import KindTable
-from langservo.planning.plan import Plan, Prompts
+from langservo.planning.plan import Plan, Prompts, check_instruction
 
 UNDERSTOOD_FORMS: tuple[str, ...] = (
     "grasp | pick up | take | grab | get | hold the OBJECT [in the PLACE]   e.g. 'grasp the apple'",
@@ -202,6 +202,10 @@ def parse_instruction(text: str, kinds: KindTable | None = None) -> ParsedInstru
     """Parse one instruction; `InstructionError` (listing the understood forms) otherwise."""
     if not isinstance(text, str) or not text.strip():
         raise InstructionError(str(text), "the instruction is empty")
+    try:
+        check_instruction(text)  # the length limit
+    except ValueError as exc:
+        raise InstructionError(text.strip()[:60] + "...", str(exc)) from None
     kinds = kinds or KindTable.default()
     t = normalise(text)
     if not t:
