@@ -10,9 +10,12 @@ import numpy as np
 
 def _imread(path: str | Path, flags: int, what: str) -> np.ndarray:
     """cv2.imread with clear errors for a missing file and an undecodable one."""
+    from langservo.imagefile import check_image_header
+
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"{what} not found: {p}")
+    check_image_header(p)  # the pixel-count limit, before decoding
     img = cv2.imread(str(p), flags)
     if img is None:
         raise ValueError(f"cannot decode {what} {p} (corrupt or not an image)")

@@ -5,7 +5,6 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Union
 
 import numpy as np
@@ -23,22 +22,16 @@ def load_rgb(image: ImageInput) -> np.ndarray:
     Greyscale is replicated to three channels; alpha is dropped. Raises ValueError for an unreadable
     file, a zero-sized image, or an unsupported array, FileNotFoundError for a missing path.
     """
-    from PIL import Image, UnidentifiedImageError
+    from PIL import Image
+
+    from langservo.imagefile import open_rgb, to_rgb8
 
     if isinstance(image, (str, os.PathLike)):
-        path = Path(image)
-        if not path.is_file():
-            raise FileNotFoundError(f"image file {str(path)!r} does not exist")
-        try:
-            with Image.open(path) as im:
-                im.load()
-                image = im.convert("RGB")
-        except (UnidentifiedImageError, OSError) as exc:
-            raise ValueError(f"cannot read image {str(path)!r}: {exc}. Use a PNG/JPEG file.") from exc
+        image = open_rgb(image)  # 16-bit scaled to 8, a pixel-count limit, clear errors
     if isinstance(image, Image.Image):
         if image.width == 0 or image.height == 0:
             raise ValueError(f"image has zero size ({image.width}x{image.height})")
-        return np.array(image.convert("RGB"), dtype=np.uint8)
+        return np.array(to_rgb8(image), dtype=np.uint8)
     if not isinstance(image, np.ndarray):
         raise TypeError(f"image must be a path, PIL image or numpy array, not {type(image).__name__}")
     arr = image
