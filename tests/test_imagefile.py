@@ -91,4 +91,4 @@ def test_plan_image_that_is_not_an_image_is_a_clear_error(tmp_path, capsys):
     for planner in (["--planner", "rules"], ["--planner", "llm", "--base-url", "http://127.0.0.1:9/v1"]):
         assert main(["plan", "grasp the apple", "--image", str(notes), *planner]) == 1
         err = capsys.readouterr().err
-        assert "is not an image file PIL can read" in err and "Traceback" not in err
+        assert "cannot read image" in err and "not an image file PIL can read" in err and "Traceback" not in err

@@ -36,7 +36,16 @@ def load_weights(model: nn.Module, path: Path, include_backbone: bool, map_locat
 
     if not path.is_file():
         raise FileNotFoundError(f"no weights file {path}")
-    loaded = load_file(str(path), device=str(map_location))
+    try:
+        loaded = load_file(str(path), device=str(map_location))
+    except Exception as exc:  # SafetensorError and friends: a truncated, random or foreign file
+        raise ValueError(f"cannot read weights file {path} ({type(exc).__name__}: {exc}): it is truncated or not "
+                         "a safetensors file; copy or export the checkpoint again") from None
+    bad = [k for k, t in loaded.items() if t.is_floating_point() and not bool(torch.isfinite(t).all())]
+    if bad:  # NaN/inf weights load and run, and every saliency map comes out NaN
+        raise ValueError(f"weights file {path} holds non-finite values (NaN or inf) in {len(bad)} tensor(s): "
+                         f"{', '.join(bad[:5])}{' ...' if len(bad) > 5 else ''}; the checkpoint is damaged "
+                         "(a diverged training run?): use an earlier checkpoint")
     expected = model.state_dict() if include_backbone else head_state_dict(model)
     # Non-persistent buffers are absent from state_dict already; nothing else is optional.
     problems = check_state_dict(expected, loaded)

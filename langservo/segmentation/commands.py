@@ -83,7 +83,51 @@ def overlay(rgb: np.ndarray, maps: np.ndarray, alpha: float = 0.55) -> np.ndarra
     return np.clip(out + 0.5, 0, 255).astype(np.uint8)
 
 
+def check_segment_inputs(args: argparse.Namespace) -> str | None:
+    """What is wrong with `segment`'s arguments, checked before torch is imported (seconds): the image
+    file, the prompts and the output folder. None when they look usable."""
+    from langservo.imagefile import ImageFileError, check_image_header
+
+    image = Path(args.image)
+    if not image.is_file():
+        return f"image file {str(image)!r} does not exist" + (" (it is a folder)" if image.is_dir() else "")
+    try:
+        check_image_header(image)
+    except ImageFileError as exc:
+        return str(exc)
+    for i, p in enumerate(args.prompt):
+        if not p.strip():
+            return f"prompt {i} is empty or whitespace: give a referring expression such as 'the lemon'"
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        return f"--out {args.out} is a file, not a folder"
+    return None
+
+
+def check_device(device: str) -> str | None:
+    """What is wrong with a torch device name on this machine (None when it can be used)."""
+    import torch
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError) as exc:
+        return f"--device {device!r} is not a device name ({exc}); use cpu, cuda or cuda:N"
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            return f"--device {device}: this machine has no CUDA GPU that torch can use; use --device cpu"
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            return f"--device {device}: there are {torch.cuda.device_count()} CUDA device(s) (0-based)"
+    elif dev.type not in ("cpu", "mps"):
+        return f"--device {device}: only cpu and cuda are supported"
+    return None
+
+
 def run_segment(args: argparse.Namespace) -> int:
+    problem = check_segment_inputs(args)  # before torch loads: a bad argument is reported at once
+    if problem is None:
+        problem = check_device(args.device)
+    if problem is not None:
+        print(f"langservo segment: error: {problem}", file=sys.stderr)
+        return 2
     import numpy as np
     import torch
 

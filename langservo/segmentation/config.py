@@ -109,9 +109,19 @@ class CLIPU2NetConfig:
     max_text_length: int = 77
 
     def __post_init__(self) -> None:
+        from langservo.validation import check_fields, check_range
+
+        check_fields(self, "CLIPU2NetConfig")  # types and lengths, naming the field (config.json is free-form)
+        check_range(self, "CLIPU2NetConfig", ("image_size", 0, None, False), ("fusion_dim", 0, None, False),
+                    ("fusion_layers", 0, None, False), ("fusion_heads", 0, None, False),
+                    ("decoder_heads", 0, None, False), ("mlp_ratio", 0, None, False), ("rsu_channels", 0, None, False),
+                    ("rsu_mid", 0, None, False), ("max_text_length", 0, None, False))
         self.extract_layers = tuple(int(i) for i in self.extract_layers)
         self.image_mean = tuple(float(x) for x in self.image_mean)  # type: ignore[assignment]
         self.image_std = tuple(float(x) for x in self.image_std)  # type: ignore[assignment]
+        if not all(0.0 <= m <= 1.0 for m in self.image_mean) or not all(s > 0 for s in self.image_std):
+            raise ValueError(f"CLIPU2Net config: image_mean must be 3 numbers in [0, 1] and image_std 3 numbers > 0 "
+                             f"(RGB, for pixels in [0, 1]), got {list(self.image_mean)} and {list(self.image_std)}")
         if self.variant not in VARIANTS:
             raise ValueError(f"unknown CLIPU2Net variant {self.variant!r}; choose one of {sorted(VARIANTS)}")
         if self.fusion_dim % self.fusion_heads or self.fusion_dim % self.decoder_heads:
@@ -253,8 +263,14 @@ class CLIPU2NetConfig:
         path = Path(directory) / CONFIG_NAME
         if not path.is_file():
             raise FileNotFoundError(f"no {CONFIG_NAME} in {directory}: not a CLIPU2Net checkpoint folder")
-        data = json.loads(path.read_text())
-        if "clipu2net" not in data:
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise ValueError(f"{path} is not valid JSON ({exc}); restore the checkpoint's config.json") from None
+        if not isinstance(data, dict) or not isinstance(data.get("clipu2net"), dict):
             raise ValueError(f"{path} has no 'clipu2net' section: not a CLIPU2Net checkpoint")
-        cfg = cls.from_dict(data.pop("clipu2net"))
+        try:
+            cfg = cls.from_dict(data.pop("clipu2net"))
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"{path}: {exc}") from None
         return cfg, data

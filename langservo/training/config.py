@@ -21,6 +21,7 @@ import yaml
 
 from langservo.data.registry import DatasetSpec
 from langservo.training.loss import LossConfig
+from langservo.validation import check_fields, check_range
 
 
 @dataclass
@@ -45,9 +46,20 @@ class ModelSpec:
     freeze_backbone: bool | None = None
 
     def __post_init__(self) -> None:
+        check_fields(self, "model")
         chosen = [k for k in ("pretrained", "config", "compact") if getattr(self, k) is not None]
         if len(chosen) > 1:
             raise ValueError(f"model: give only one of pretrained/config/compact, got {chosen}")
+        check_range(self, "model", ("tokenizer_vocab_size", 1, None, True))
+        from langservo.segmentation.config import CLIPU2NetConfig  # light: no torch
+
+        try:  # the model's own fields, checked now rather than after the data is set up
+            if self.config is not None:
+                CLIPU2NetConfig.from_dict(self.config)
+            if self.compact is not None:
+                CLIPU2NetConfig.compact(**self.compact)
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"model.{chosen[0]}: {exc}") from None
 
 
 @dataclass
@@ -57,6 +69,10 @@ class EvalSpec:
     split: str | None = "test"
     limit: int | None = None
     threshold: float = 0.5
+
+    def __post_init__(self) -> None:
+        check_fields(self, "evaluation")
+        check_range(self, "evaluation", ("limit", 1, None, True), ("threshold", 0, 1, False))
 
 
 @dataclass
@@ -111,6 +127,14 @@ class TrainConfig:
     recipe: str | None = None
 
     def __post_init__(self) -> None:
+        check_fields(self, "training config")  # every field's type, before any data or model is set up
+        check_range(self, "training config", ("lr", 0, None, False), ("checkpoint_every", 1, None, True),
+                    ("keep_checkpoints", 1, None, True), ("log_every", 1, None, True), ("warmup_steps", 0, None, True),
+                    ("weight_decay", 0, None, True), ("min_lr_ratio", 0, 1, True), ("grad_clip", 0, None, False),
+                    ("flip_prob", 0, 1, True), ("jitter", 0, None, True), ("num_workers", 0, None, True),
+                    ("max_minutes", 0, None, True), ("torch_threads", 1, None, True))
+        if not all(0 <= b < 1 for b in self.betas):
+            raise ValueError(f"training config: betas must be 2 numbers in [0, 1), got {list(self.betas)}")
         if self.precision not in ("auto", "fp32", "bf16", "fp16"):
             raise ValueError(f"precision must be auto, fp32, bf16 or fp16, got {self.precision!r}")
         if self.attention not in ("auto", "math", "default"):

@@ -45,6 +45,9 @@ class LossConfig:
     dice_weight: float = 1.0
 
     def __post_init__(self) -> None:
+        from langservo.validation import check_fields
+
+        check_fields(self, "loss")
         self.weights = tuple(float(w) for w in self.weights)  # type: ignore[assignment]
         if len(self.weights) != len(OUTPUT_NAMES):
             raise ValueError(f"loss weights need {len(OUTPUT_NAMES)} values {OUTPUT_NAMES}, got {self.weights}")
