@@ -1,6 +1,9 @@
 """Atomic file writes: a temporary file in the target's folder, then `os.replace`.
 
 Readers never see a half-written file, and an interrupted run leaves the previous version intact.
+`mkstemp` makes its file 0600; `replace_into` gives it the mode any new file gets (0666 less the
+umask, usually 0644) before it takes the target's name, so that results are readable by others as
+the files written directly beside them are.
 """
 
 from __future__ import annotations
@@ -12,6 +15,26 @@ from pathlib import Path
 from typing import Any
 
 
+def file_mode() -> int:
+    """The mode a newly created file gets: 0o666 less the process umask."""
+    try:  # Linux shows the umask without changing it (os.umask can only be read by setting it)
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return 0o666 & ~int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def replace_into(tmp: Path | str, path: Path | str) -> Path:
+    """Give the temporary file `tmp` the usual new-file mode and move it onto `path`."""
+    os.chmod(tmp, file_mode())
+    os.replace(tmp, path)
+    return Path(path)
+
+
 def write_text_atomic(path: Path | str, text: str) -> Path:
     """Write `text` (UTF-8) to `path`, creating its folder; returns the path."""
     path = Path(path)
@@ -20,8 +43,7 @@ def write_text_atomic(path: Path | str, text: str) -> Path:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; these are ordinary (often package data) files
-        os.replace(tmp, path)
+        replace_into(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

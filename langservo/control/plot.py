@@ -12,6 +12,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from langservo.atomic import replace_into
 from langservo.control.types import StepRecord
 
 
@@ -67,7 +68,7 @@ def plot_history(history: Sequence[StepRecord], path: str | os.PathLike,
     os.close(fd)
     try:
         fig.savefig(tmp, format="png")
-        os.replace(tmp, out)
+        replace_into(tmp, out)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

@@ -25,7 +25,7 @@ import json
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
@@ -357,6 +357,24 @@ def _config_dict(cfg: DatagenConfig) -> dict[str, Any]:
     return d
 
 
+def checked_shard_names(root: Path, names: Any) -> list[str]:
+    """The shard names of an index, each a relative path inside `root` ("train/shard-00000"); ValueError
+    for any other (an absolute path, "..", a link out of the folder): index.json is data, not a map of
+    the file system."""
+    index = root / "index.json"
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"{index}: a split's shards must be a list of names, got {names!r:.200}")
+    top = root.resolve()
+    for name in names:
+        parts = PurePosixPath(name).parts
+        inside = (root / name).resolve()
+        if (not parts or PurePosixPath(name).is_absolute() or "\\" in name or any(p in ("..", ".") for p in parts)
+                or not inside.is_relative_to(top)):
+            raise ValueError(f"{index}: shard name {name!r} leaves the dataset folder; shards are named like "
+                             "'train/shard-00000' (regenerate the data with `langservo datagen`)")
+    return list(names)
+
+
 def build_index(out: Path, cfg: DatagenConfig, vocabulary: Iterable[str]) -> dict[str, Any]:
     """Summarise the shards on disk (counts per split and kind, the phrase vocabulary)."""
     splits: dict[str, Any] = {}
@@ -410,7 +428,7 @@ class SimulatedReferringDataset(ReferringDataset):
             raise ValueError(f"unknown split {split!r}; {root} has {sorted(self.index['splits'])}")
         self.split = split
         self.size = int(self.index["image_size"])
-        self.shard_names: list[str] = list(self.index["splits"][split]["shards"])
+        self.shard_names: list[str] = checked_shard_names(self.root, self.index["splits"][split].get("shards"))
         self.meta: list[list[dict[str, Any]]] = []
         self.tasks: list[_Task] = []
         for s, name in enumerate(self.shard_names):
@@ -427,7 +445,7 @@ class SimulatedReferringDataset(ReferringDataset):
 
     def _shard(self, s: int) -> tuple[np.ndarray, np.ndarray]:
         if s not in self._arrays:
-            with np.load(self.root / f"{self.shard_names[s]}.npz") as z:
+            with np.load(self.root / f"{self.shard_names[s]}.npz", allow_pickle=False) as z:
                 self._arrays[s] = (z["rgb"], z["masks"])
         return self._arrays[s]
 

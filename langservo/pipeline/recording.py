@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from langservo.atomic import replace_into
+
 VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".gif")
 
 
@@ -60,7 +62,7 @@ class VideoRecorder:
                 iio.imwrite(tmp, stack, duration=1000.0 / self.fps, loop=0)
             else:
                 iio.imwrite(tmp, stack, fps=self.fps, codec="libx264", macro_block_size=1)
-            os.replace(tmp, self.path)
+            replace_into(tmp, self.path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise

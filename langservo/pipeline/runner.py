@@ -545,6 +545,29 @@ def _image_size(image: np.ndarray) -> tuple[int, int]:
     return int(image.shape[1]), int(image.shape[0])
 
 
+def check_run_arguments(task: Any, env: Any, perception: Any, planner: Any, config: Any) -> None:
+    """TypeError / ValueError for arguments no attempt can run with: a programming error is raised at
+    once, while a task that fails stays a result. A given Plan is validated again here, as a plain
+    dataclass can be changed after it was checked (`plan.context = "juggle"`)."""
+    if isinstance(task, Plan):
+        task.validate()
+    elif not isinstance(task, str):
+        raise TypeError(f"task must be the task text (str) or a Plan, got {type(task).__name__}")
+    elif not task.strip():
+        raise ValueError("task is empty: give the task in words, e.g. 'put the lemon in the bowl', or a Plan")
+    missing = [m for m in ("camera_image", "grasp", "check", "robot") if not hasattr(env, m)]
+    if missing:
+        raise TypeError(f"env must be a TaskEnvironment (camera_image, robot, grasp, place, check, ...); "
+                        f"{type(env).__name__} has no {', '.join(missing)}")
+    if not callable(getattr(perception, "saliency", None)) or not callable(getattr(perception, "reset", None)):
+        raise TypeError(f"perception must be a Perception (saliency(image, prompts), reset()), "
+                        f"got {type(perception).__name__}")
+    if isinstance(task, str) and planner is not None and not callable(getattr(planner, "plan", None)):
+        raise TypeError(f"planner must have plan(text, image), got {type(planner).__name__}")
+    if not isinstance(config, TaskRunConfig):
+        raise TypeError(f"config must be a TaskRunConfig, got {type(config).__name__}")
+
+
 def run_task(
     task: str | Plan,
     env: TaskEnvironment,
@@ -565,7 +588,10 @@ def run_task(
         config: servo settings and tolerances.
         on_step: called with a `StepEvent` every control iteration (videos, progress bars).
         on_stage: called with each `StageResult` when the stage ends (one line per stage in the CLI).
+
+    Raises TypeError / ValueError for unusable arguments (`check_run_arguments`) before anything moves.
     """
+    check_run_arguments(task, env, perception, planner, config)
     t0 = time.perf_counter()
     stages: list[StageResult] = []
     plan: Plan | None = task if isinstance(task, Plan) else None

@@ -61,11 +61,13 @@ def slug(text: str, limit: int = 40) -> str:
 def save_png_atomic(array: np.ndarray, path: Path) -> None:
     from PIL import Image
 
+    from langservo.atomic import replace_into
+
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
     os.close(fd)
     try:
         Image.fromarray(array).save(tmp, format="PNG")
-        os.replace(tmp, path)
+        replace_into(tmp, path)  # the usual mode, not mkstemp's 0600
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
