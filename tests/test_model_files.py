@@ -17,20 +17,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory) -> Path:
-    import torch
+    from fixtures.builders import tiny_model
 
-    from langservo.segmentation import CLIPU2Net
-    from langservo.segmentation.tokenizer import build_clip_tokenizer
-
-    root = tmp_path_factory.mktemp("model_files")
-    tok = build_clip_tokenizer(["the yellow lemon", "the red mug"], root / "tok", vocab_size=560)
-    cfg = CLIPU2NetConfig.compact(image_size=32, vocab_size=len(tok), tokenizer=str(root / "tok"), vision_width=32,
-                                  vision_layers=3, text_width=32, text_layers=1, patch_size=8, projection_dim=16,
-                                  fusion_dim=16, fusion_layers=1, fusion_heads=2, decoder_heads=2, rsu_channels=8,
-                                  rsu_mid=4)
-    torch.manual_seed(0)
-    CLIPU2Net(cfg).save_pretrained(root / "ck")
-    return root / "ck"
+    return tiny_model(tmp_path_factory.mktemp("model_files"), ["the yellow lemon", "the red mug"])[1]
 
 
 def _copy(checkpoint: Path, dest: Path) -> Path:
