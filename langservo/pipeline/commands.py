@@ -149,17 +149,52 @@ def _prepare(args: argparse.Namespace, task_text: str, out_dir: Path, video: Pat
     return factory, planner, row
 
 
+class _Progress:
+    """The servo command's callbacks: a progress bar per stage, video frames, one line per stage, and
+    servo.json rewritten (status "running") as each stage ends."""
+
+    def __init__(self, max_iterations: int, recorder: Any, write_partial: Any) -> None:
+        self.max_iterations = max_iterations
+        self.recorder = recorder
+        self.write_partial = write_partial  # called with the stages done so far
+        self.bars: dict[str, Any] = {}
+        self.done: list[Any] = []
+
+    def on_step(self, ev: Any) -> None:
+        from tqdm import tqdm
+
+        from langservo.pipeline.video import overlay_frame
+
+        bar = self.bars.get(ev.stage)
+        if bar is None:
+            self.close()
+            bar = self.bars[ev.stage] = tqdm(total=self.max_iterations, desc=ev.stage, unit="it", leave=False,
+                                             file=sys.stderr, dynamic_ncols=True)
+        bar.set_postfix_str("lost" if ev.record.lost else f"|e|={ev.record.error_norm:.2f}")
+        bar.update(1)
+        if self.recorder is not None:
+            self.recorder.add(overlay_frame(ev))
+
+    def on_stage(self, stage: Any) -> None:
+        if stage.name in self.bars:
+            self.bars[stage.name].close()
+        print(_stage_line(stage), flush=True)
+        self.done.append(stage)
+        self.write_partial(list(self.done))
+
+    def close(self) -> None:
+        for bar in self.bars.values():
+            bar.close()
+
+
 def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: Path | None) -> tuple[int, dict]:
     """Plan, build the scene, servo, record; returns (exit code, JSON log). servo.json is written after
     every stage and on Ctrl-C (status "interrupted", the stage it stopped in named)."""
-    from tqdm import tqdm
-
     from langservo.pipeline.environment import SimTaskEnvironment, make_sim_world
     from langservo.pipeline.frontends import PerceptionSetupError
     from langservo.pipeline.recording import VideoRecorder
     from langservo.pipeline.results import write_json_atomic
     from langservo.pipeline.runner import RunInterrupted, TaskResult, TaskRunConfig, run_task
-    from langservo.pipeline.video import overlay_frame
 
     try:
         factory, planner, row = _prepare(args, task_text, out_dir, video)
@@ -171,44 +206,21 @@ def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: P
     config = TaskRunConfig()
     world = make_sim_world(args.image_size, args.seed)
     recorder = VideoRecorder(video) if video is not None else None
-    bars: dict[str, Any] = {}
-    done: list[Any] = []
     log_path = out_dir / "servo.json"
     try:
         env = SimTaskEnvironment.reset(world, row.id, args.seed, view=args.view)
         facts = env.describe()
-
-        def on_step(ev: Any) -> None:
-            bar = bars.get(ev.stage)
-            if bar is None:
-                for other in bars.values():
-                    other.close()
-                bar = bars[ev.stage] = tqdm(total=config.servo.max_iterations, desc=ev.stage, unit="it",
-                                            leave=False, file=sys.stderr, dynamic_ncols=True)
-            norm = ev.record.error_norm
-            bar.set_postfix_str("lost" if ev.record.lost else f"|e|={norm:.2f}")
-            bar.update(1)
-            if recorder is not None:
-                recorder.add(overlay_frame(ev))
-
-        def on_stage(stage: Any) -> None:
-            if stage.name in bars:
-                bars[stage.name].close()
-            print(_stage_line(stage), flush=True)
-            done.append(stage)
-            partial = TaskResult(False, f"running: {stage.name} stage done", None, list(done))
-            write_json_atomic(log_path, _servo_log(task_text, row, args, facts, partial, "running", {}))
-
+        progress = _Progress(config.servo.max_iterations, recorder, lambda stages: write_json_atomic(
+            log_path, _servo_log(task_text, row, args, facts, TaskResult(False, "running", None, stages), "running", {})))
         print(f"task: {task_text!r} -> scene {row.id} ({row.target}), {env.scene.view} view, "
               f"perception {args.perception}", flush=True)
         status = "done"
         try:
             result = run_task(task_text, env, factory.for_env(env), planner=planner, config=config,
-                              on_step=on_step, on_stage=on_stage)
+                              on_step=progress.on_step, on_stage=progress.on_stage)
         except RunInterrupted as stop:
             result, status = stop.result, "interrupted"
-        for bar in bars.values():
-            bar.close()
+        progress.close()
     finally:
         world.close()
     record = _servo_log(task_text, row, args, facts, result, status, _write_outputs(out_dir, row, result, recorder))
