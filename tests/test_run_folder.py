@@ -66,12 +66,12 @@ def _settings(**changes) -> RunSettings:
 def test_a_resume_with_other_settings_is_refused_listing_the_differences(tmp_path):
     """Item 2: `--seed 5 --image-size 224` into a seed-0 336 px folder reran nothing and claimed seed 5."""
     with RunFolder(tmp_path) as folder:
-        folder.check_settings(_settings(), has_attempts=False, info={"commit": "abc"})
+        folder.check_settings(_settings(), has_attempts=False, info={"started_at_commit": "abc"})
         AttemptLog.for_folder(tmp_path).append({"task": "rg01", "perception": "oracle", "attempt": 1,
                                                 "success": True, "reason": "ok"})
     recorded = json.loads((tmp_path / "run.json").read_text())
     assert recorded["settings"]["seed"] == 0 and recorded["settings"]["image_size"] == 336
-    assert recorded["commit"] == "abc" and len(recorded["settings"]["code"]) == 16
+    assert recorded["started_at_commit"] == "abc" and len(recorded["settings"]["code"]) == 16
     config = SuiteConfig(perceptions=("oracle",), tasks=("rg01",), attempts=1, seed=5, image_size=224, out_dir=tmp_path)
     with pytest.raises(RunFolderError) as err:
         run_suite(config, log=lambda line: None)  # refused before any simulator starts
@@ -80,6 +80,11 @@ def test_a_resume_with_other_settings_is_refused_listing_the_differences(tmp_pat
     assert "planner" not in message and "choose another --out" in message
     with RunFolder(tmp_path) as folder:  # the same settings resume
         folder.check_settings(_settings(), has_attempts=True)
+    empty = tmp_path / "empty"
+    with RunFolder(empty) as folder:  # a folder without attempts takes the new settings
+        folder.check_settings(_settings(), has_attempts=False)
+        folder.check_settings(_settings(seed=5), has_attempts=False)
+    assert json.loads((empty / "run.json").read_text())["settings"]["seed"] == 5
 
 
 def test_settings_record_model_and_code_and_an_explicit_code_change(tmp_path):
@@ -192,8 +197,10 @@ def test_sigterm_and_sigint_stop_a_parallel_suite_within_two_seconds(tmp_path, s
         os.kill(proc.pid, getattr(signal, signame))
         proc.wait(5)
         assert time.monotonic() - t0 < 2.0 and _gone(workers, 0.5)
-        assert proc.returncode == 130 and "rerun the same command to resume" in proc.stderr.read()
-        for share in (out / "workers").iterdir():  # every share's log reads back
+        # Ctrl-C may end in Python's own "killed by SIGINT" (-2) where the interrupt passed exec'd code
+        assert proc.returncode in ((130,) if signame == "SIGTERM" else (130, -2))
+        assert "rerun the same command to resume" in proc.stderr.read()
+        for share in (out / "workers").glob("*"):  # every share's log reads back (none may have started)
             AttemptLog.for_folder(share)
         with RunFolder(out):  # nothing holds the folder
             pass
@@ -201,3 +208,32 @@ def test_sigterm_and_sigint_stop_a_parallel_suite_within_two_seconds(tmp_path, s
         for w in [proc.pid, *workers]:
             if _alive(w):
                 os.kill(w, signal.SIGKILL)
+
+
+@pytest.mark.e2e
+def test_sigterm_stops_a_single_process_suite_within_two_seconds_with_its_log_valid(tmp_path):
+    pytest.importorskip("pybullet")
+    import signal
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "langservo.cli", "suite", "--perception", "oracle", "--tasks",
+                             "pp01,pp09", "--attempts", "1", "--image-size", "64", "--out", str(out)],
+                            env=ENV, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (out / "run.json").is_file():
+            time.sleep(0.1)
+        assert (out / "run.json").is_file(), proc.poll()
+        time.sleep(2)  # into the first attempt
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(5)
+        took, err = time.monotonic() - t0, proc.stderr.read()
+        assert took < 2.0 and proc.returncode == 130, (took, proc.returncode, err[-2000:])
+        assert "rerun the same command to resume" in err
+        AttemptLog.for_folder(out)
+        with RunFolder(out):
+            pass
+    finally:
+        if proc.poll() is None:
+            proc.kill()

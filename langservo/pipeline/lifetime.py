@@ -46,10 +46,17 @@ def worker_init(parent_pid: int) -> None:
     die_with_parent(parent_pid)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C's KeyboardInterrupt would be. A subclass, because CPython ends a
+    process with SIGINT at exit when a plain KeyboardInterrupt passed through exec'd code (a dataclass
+    being defined, say) even if it was caught later; its exact-type check does not match a subclass,
+    so the caught interrupt exits with the code the command returns."""
+
+
 def sigterm_as_interrupt() -> Any:
-    """Raise KeyboardInterrupt on SIGTERM too, so `kill` stops a run as Ctrl-C does (cleanly, its
-    workers stopped); returns the previous handler."""
+    """Raise `Terminated` (a KeyboardInterrupt) on SIGTERM, so `kill` stops a run as Ctrl-C does
+    (cleanly, its workers stopped); returns the previous handler."""
     def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt(f"signal {signum}")
+        raise Terminated(f"signal {signum}")
 
     return signal.signal(signal.SIGTERM, handler)

@@ -139,7 +139,7 @@ class RunFolder:
             raise RunFolderError(
                 f"{self.folder} holds attempts but no {SETTINGS_NAME} (written before runs recorded their "
                 "settings), so a resume cannot check that they match; choose another --out")
-        if path.is_file():
+        if path.is_file() and has_attempts:  # (no attempts: nothing to protect, the settings are new)
             try:
                 recorded = json.loads(path.read_text(encoding="utf-8"))["settings"]
                 if not isinstance(recorded, dict):
