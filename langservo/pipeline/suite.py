@@ -132,9 +132,14 @@ def run_suite(config: SuiteConfig, log: Callable[[str], None] = print,
     with RunFolder(config.out_dir) as folder:
         attempts_log = AttemptLog.for_folder(config.out_dir)
         meta = _meta(config)  # the commit that runs now (the tree may move on during a long run)
-        folder.check_settings(RunSettings.of(config), bool(attempts_log.records), info={"started_at_commit": meta["commit"]},
-                              allow_code_change=config.allow_code_change)
+        _check_settings(folder, config, attempts_log, meta)
         return _run_attempts(config, attempts_log, meta, log, world)
+
+
+def _check_settings(folder: RunFolder, config: SuiteConfig, log: AttemptLog, meta: dict[str, Any]) -> None:
+    """Record `config`'s settings in the folder, or refuse when its attempts ran under other ones."""
+    folder.check_settings(RunSettings.of(config), bool(log.records), info={"started_at_commit": meta["commit"]},
+                          allow_code_change=config.allow_code_change)
 
 
 def _run_attempts(config: SuiteConfig, attempts_log: AttemptLog, meta: dict[str, Any],
@@ -243,8 +248,7 @@ def run_suite_parallel(config: SuiteConfig, workers: int) -> dict[str, Any]:
         out = Path(config.out_dir)
         merged = AttemptLog.for_folder(out)
         meta = {**_meta(config), "workers": len(shares)}
-        folder.check_settings(RunSettings.of(config), bool(merged.records), info={"started_at_commit": meta["commit"]},
-                              allow_code_change=config.allow_code_change)
+        _check_settings(folder, config, merged, meta)
         # Fail here, before any process starts or any robot moves, if a model cannot be loaded.
         for mode in config.perceptions:
             PerceptionFactory(mode, config.model_dir, config.dtype, threads=config.threads).prepare()
