@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 import time
@@ -79,103 +80,175 @@ def _stage_line(stage: Any) -> str:
     return f"[{stage.name}] {constraints} on {', '.join(stage.prompts.values())}: {servo}{prim} ({stage.duration_s:.1f} s)"
 
 
-def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: Path | None) -> tuple[int, dict]:
-    """Plan, build the scene, servo, record; returns (exit code, JSON log)."""
-    from tqdm import tqdm
+def check_outputs(out_dir: Path, video: Path | None) -> str | None:
+    """What is wrong with the output paths (None when they can be written; nothing is created): checked
+    before the robot moves, so that a finished run is never lost to an unwritable path."""
+    from langservo.pipeline.recording import VIDEO_SUFFIXES
 
-    from langservo.pipeline.environment import SimTaskEnvironment, make_sim_world
-    from langservo.pipeline.frontends import PerceptionFactory, PerceptionSetupError
-    from langservo.pipeline.recording import VideoRecorder
-    from langservo.pipeline.results import write_json_atomic
-    from langservo.pipeline.runner import TaskRunConfig, run_task
-    from langservo.pipeline.video import overlay_frame
+    if out_dir.exists() and not out_dir.is_dir():
+        return f"--out {out_dir} is a file, not a folder; give a folder for servo.json, the plots and the video"
+    if video is not None:
+        if video.suffix.lower() not in VIDEO_SUFFIXES:
+            return f"--video {video} must end in {' or '.join(VIDEO_SUFFIXES)} (or pass --no-video)"
+        if video.is_dir():
+            return f"--video {video} is a folder; give a file name ending in {' or '.join(VIDEO_SUFFIXES)}"
+    for folder in [out_dir] + ([] if video is None else [video.parent]):
+        existing = next(p for p in [folder, *folder.absolute().parents] if p.exists())  # what mkdir starts from
+        if not existing.is_dir():
+            return f"cannot create the output folder {folder}: {existing} is a file"
+        if not os.access(existing, os.W_OK | os.X_OK):
+            return f"cannot write into {existing}; choose another --out / --video"
+    return None
 
-    # The model first: an unreadable model folder stops here, before any scene or arm motion.
-    try:
-        factory = PerceptionFactory(args.perception, args.model, args.dtype, threads=args.threads,
-                                    latency=args.perception_latency, background=args.async_perception).prepare()
-    except PerceptionSetupError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        print("stopped before the robot moved", file=sys.stderr)
-        return 2, {}
-    try:
-        planner = _planner(args)
-        try:
-            row = task_row_for(task_text)
-        except ValueError:
-            # A reworded task: plan it (text only) to find the scene with the same prompts. The
-            # attempt plans again with the first camera image, as the paper's planner does.
-            try:
-                plan_for_scene = planner.plan(task_text)
-            except Exception as exc:  # noqa: BLE001 - any planner failure: say so and stop
-                raise ValueError(f"cannot plan {task_text!r}: {exc}") from exc
-            row = task_row_for(task_text, plan_for_scene)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2, {}
-    config = TaskRunConfig()
-    world = make_sim_world(args.image_size, args.seed)
-    try:
-        env = SimTaskEnvironment.reset(world, row.id, args.seed, view=args.view)
-        recorder = VideoRecorder(video) if video is not None else None
-        bars: dict[str, Any] = {}
 
-        def on_step(ev: Any) -> None:
-            bar = bars.get(ev.stage)
-            if bar is None:
-                for other in bars.values():
-                    other.close()
-                bar = bars[ev.stage] = tqdm(total=config.servo.max_iterations, desc=ev.stage, unit="it",
-                                            leave=False, file=sys.stderr, dynamic_ncols=True)
-            norm = ev.record.error_norm
-            bar.set_postfix_str("lost" if ev.record.lost else f"|e|={norm:.2f}")
-            bar.update(1)
-            if recorder is not None:
-                recorder.add(overlay_frame(ev))
+def _servo_log(task_text: str, row: Any, args: argparse.Namespace, facts: Any, result: Any, status: str,
+               paths: dict[str, Any]) -> dict[str, Any]:
+    """servo.json's content; `status` is "running" (written after each stage), "interrupted" or "done"."""
+    return {"task_text": task_text, "scene": row.id, "perception": args.perception, "seed": args.seed,
+            "perception_latency": args.perception_latency, "async": args.async_perception,
+            "image_size": args.image_size, "status": status, "start": facts, **result.to_dict(), "outputs": paths}
 
-        def on_stage(stage: Any) -> None:
-            if stage.name in bars:
-                bars[stage.name].close()
-            print(_stage_line(stage), flush=True)
 
-        print(f"task: {task_text!r} -> scene {row.id} ({row.target}), {env.scene.view} view, "
-              f"perception {args.perception}", flush=True)
-        result = run_task(task_text, env, factory.for_env(env), planner=planner, config=config,
-                          on_step=on_step, on_stage=on_stage)
-        for bar in bars.values():
-            bar.close()
-        facts = env.describe()
-    finally:
-        world.close()
-    out_dir.mkdir(parents=True, exist_ok=True)
+def _write_outputs(out_dir: Path, row: Any, result: Any, recorder: Any) -> dict[str, Any]:
+    """The video and one error plot per servoed stage; returns their paths (and the log's)."""
+    from langservo.control import plot_history
+
     paths: dict[str, Any] = {"video": None, "plots": [], "log": str(out_dir / "servo.json")}
     if recorder is not None:
         written = recorder.write()
         paths["video"] = None if written is None else str(written)
-    from langservo.control import plot_history
-
     for stage in result.stages:
         if stage.servo is not None and stage.servo.history:
             png = out_dir / f"errors_{stage.name}.png"
             plot_history(stage.servo.history, png, parts=stage.parts,
                          title=f"{row.id} {stage.name}: " + " ".join(c.kind for c in stage.constraints))
             paths["plots"].append(str(png))
-    record = {"task_text": task_text, "scene": row.id, "perception": args.perception, "seed": args.seed,
-              "perception_latency": args.perception_latency, "async": args.async_perception,
-              "image_size": args.image_size, "start": facts, **result.to_dict(), "outputs": paths}
-    write_json_atomic(out_dir / "servo.json", record)
+    return paths
+
+
+def _prepare(args: argparse.Namespace, task_text: str, out_dir: Path, video: Path | None) -> tuple[Any, Any, Any]:
+    """(perception factory, planner, scene row), or ValueError / PerceptionSetupError saying what is wrong;
+    nothing has moved yet."""
+    from langservo.pipeline.frontends import PerceptionFactory
+
+    problem = check_outputs(out_dir, video)
+    if problem is not None:
+        raise ValueError(problem)
+    # The model first: an unreadable model folder stops here, before any scene or arm motion.
+    factory = PerceptionFactory(args.perception, args.model, args.dtype, threads=args.threads,
+                                latency=args.perception_latency, background=args.async_perception).prepare()
+    planner = _planner(args)
+    try:
+        row = task_row_for(task_text)
+    except ValueError:
+        # A reworded task: plan it (text only) to find the scene with the same prompts. The
+        # attempt plans again with the first camera image, as the paper's planner does.
+        try:
+            plan_for_scene = planner.plan(task_text)
+        except Exception as exc:  # noqa: BLE001 - any planner failure: say so and stop
+            raise ValueError(f"cannot plan {task_text!r}: {exc}") from exc
+        row = task_row_for(task_text, plan_for_scene)
+    return factory, planner, row
+
+
+class _Progress:
+    """The servo command's callbacks: a progress bar per stage, video frames, one line per stage, and
+    servo.json rewritten (status "running") as each stage ends."""
+
+    def __init__(self, max_iterations: int, recorder: Any, write_partial: Any) -> None:
+        self.max_iterations = max_iterations
+        self.recorder = recorder
+        self.write_partial = write_partial  # called with the stages done so far
+        self.bars: dict[str, Any] = {}
+        self.done: list[Any] = []
+
+    def on_step(self, ev: Any) -> None:
+        from tqdm import tqdm
+
+        from langservo.pipeline.video import overlay_frame
+
+        bar = self.bars.get(ev.stage)
+        if bar is None:
+            self.close()
+            bar = self.bars[ev.stage] = tqdm(total=self.max_iterations, desc=ev.stage, unit="it", leave=False,
+                                             file=sys.stderr, dynamic_ncols=True)
+        bar.set_postfix_str("lost" if ev.record.lost else f"|e|={ev.record.error_norm:.2f}")
+        bar.update(1)
+        if self.recorder is not None:
+            self.recorder.add(overlay_frame(ev))
+
+    def on_stage(self, stage: Any) -> None:
+        if stage.name in self.bars:
+            self.bars[stage.name].close()
+        print(_stage_line(stage), flush=True)
+        self.done.append(stage)
+        self.write_partial(list(self.done))
+
+    def close(self) -> None:
+        for bar in self.bars.values():
+            bar.close()
+
+
+def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: Path | None) -> tuple[int, dict]:
+    """Plan, build the scene, servo, record; returns (exit code, JSON log). servo.json is written after
+    every stage and on Ctrl-C (status "interrupted", the stage it stopped in named)."""
+    from langservo.pipeline.environment import SimTaskEnvironment, make_sim_world
+    from langservo.pipeline.frontends import PerceptionSetupError
+    from langservo.pipeline.recording import VideoRecorder
+    from langservo.pipeline.results import write_json_atomic
+    from langservo.pipeline.runner import RunInterrupted, TaskResult, TaskRunConfig, run_task
+
+    try:
+        factory, planner, row = _prepare(args, task_text, out_dir, video)
+    except (ValueError, PerceptionSetupError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        print("stopped before the robot moved", file=sys.stderr)
+        return 2, {}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    config = TaskRunConfig()
+    world = make_sim_world(args.image_size, args.seed)
+    recorder = VideoRecorder(video) if video is not None else None
+    log_path = out_dir / "servo.json"
+    try:
+        env = SimTaskEnvironment.reset(world, row.id, args.seed, view=args.view)
+        facts = env.describe()
+        progress = _Progress(config.servo.max_iterations, recorder, lambda stages: write_json_atomic(
+            log_path, _servo_log(task_text, row, args, facts, TaskResult(False, "running", None, stages), "running", {})))
+        print(f"task: {task_text!r} -> scene {row.id} ({row.target}), {env.scene.view} view, "
+              f"perception {args.perception}", flush=True)
+        status = "done"
+        try:
+            result = run_task(task_text, env, factory.for_env(env), planner=planner, config=config,
+                              on_step=progress.on_step, on_stage=progress.on_stage)
+        except RunInterrupted as stop:
+            result, status = stop.result, "interrupted"
+        progress.close()
+    finally:
+        world.close()
+    record = _servo_log(task_text, row, args, facts, result, status, _write_outputs(out_dir, row, result, recorder))
+    write_json_atomic(log_path, record)
+    if status == "interrupted":
+        print(f"interrupted in the {result.failed_stage} stage; log: {log_path}", file=sys.stderr)
+        return 130, record
     verdict = "success" if result.success else "FAILED"
     print(f"{verdict}: {result.reason}")
-    print(f"video: {paths['video'] or '(none)'}")
-    print(f"plot: {', '.join(paths['plots']) or '(none: no servo iterations)'}")
-    print(f"log: {paths['log']}")
+    print(f"video: {record['outputs']['video'] or '(none)'}")
+    print(f"plot: {', '.join(record['outputs']['plots']) or '(none: no servo iterations)'}")
+    print(f"log: {log_path}")
     return (0 if result.success else 1), record
 
 
 def _cmd_servo(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else DEFAULT_SERVO_OUT / time.strftime("%Y%m%d-%H%M%S")
     video = Path(args.video) if args.video else (None if args.no_video else out / "servo.mp4")
-    code, _ = servo_once(args, args.task, out, video)
+    from langservo.pipeline.lifetime import sigterm_as_interrupt
+
+    sigterm_as_interrupt()  # `kill` leaves a log as Ctrl-C does
+    try:
+        code, _ = servo_once(args, args.task, out, video)
+    except KeyboardInterrupt:
+        print("interrupted before the task started", file=sys.stderr)
+        return 130
     return code
 
 
@@ -194,7 +267,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
     if args.merge:
         try:
             paths = merge_runs([Path(d) for d in args.merge], Path(args.out))
-        except ValueError as exc:
+        except ValueError as exc:  # RunFolderError included: a damaged log, a folder in use
             print(f"error: {exc}", file=sys.stderr)
             return 2
         print(json.dumps({k: str(v) for k, v in paths.items()}))
@@ -204,6 +277,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
         config = SuiteConfig(perceptions=tuple(args.perception or ["oracle"]), tasks=tasks, attempts=args.attempts,
                              seed=args.seed, out_dir=Path(args.out), video=args.video, image_size=args.image_size,
                              model_dir=args.model, dtype=args.dtype, planner=args.planner, threads=args.threads,
+                             allow_code_change=args.allow_code_change,
                              perception_latency=args.perception_latency, background=args.async_perception)
     except (ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -211,6 +285,10 @@ def _cmd_suite(args: argparse.Namespace) -> int:
     if args.workers < 1:
         print(f"error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
         return 2
+    from langservo.pipeline.lifetime import sigterm_as_interrupt
+    from langservo.pipeline.results import RunFolderError
+
+    sigterm_as_interrupt()
     try:
         if args.workers > 1:
             summary = run_suite_parallel(config, args.workers)
@@ -220,6 +298,13 @@ def _cmd_suite(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         print("stopped before the robot moved", file=sys.stderr)
         return 2
+    except RunFolderError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"interrupted: the finished attempts are in {args.out}; rerun the same command to resume",
+              file=sys.stderr)
+        return 130
     for mode, avg in summary["average_success"].items():
         print(f"{mode}: average success {100 * avg:.1f}% over {summary['targets_run'][mode]} targets")
     print(json.dumps(summary["paths"]))
@@ -238,8 +323,7 @@ def _common(p: argparse.ArgumentParser, default_perception: str | None, default_
     if default_perception is not None:
         p.add_argument("--perception", choices=("model", "oracle", "classical"), default=default_perception,
                        help=f"saliency from CLIPU2Net, ground-truth masks, or KLT tracking (default {default_perception})")
-    p.add_argument("--model", metavar="DIR", help="CLIPU2Net checkpoint folder, or 'paper' for the authors' released "
-                                                  "model (`langservo weights fetch paper`; default: the built-in model)")
+    p.add_argument("--model", metavar="DIR", help="CLIPU2Net checkpoint folder (default: the built-in model)")
     p.add_argument("--dtype", choices=("bf16", "fp32"), default="fp32",
                    help="model inference precision (default fp32: the compact built-in model ran 0.85x slower under bf16 autocast here)")
     p.add_argument("--threads", type=int, metavar="N",
@@ -299,7 +383,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     u = subparsers.add_parser("suite", help="the paper's 46-target robot-control table (resumable)",
                               description="Three attempts per target, the paper's scoring, results appended per "
-                                          "attempt to OUT/results.json (a rerun resumes), table in OUT/suite.md/.json/.png.")
+                                          "attempt to OUT/results.jsonl (a rerun with the same settings resumes), table in OUT/suite.md/.json/.png.")
     u.add_argument("--perception", action="append", choices=("model", "oracle", "classical"),
                    help="perception mode; repeat for several (default oracle)")
     u.add_argument("--tasks", action="append", metavar="IDS", help="task ids, comma separated (default all 46)")
@@ -311,7 +395,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="processes, each over an interleaved share of the targets (default 1; rerun with the "
                         "same N to resume; give --threads so that N x threads <= cores)")
     u.add_argument("--merge", nargs="+", metavar="RUN_DIR",
-                   help="run nothing: merge the results.json of these runs (one per mode) into OUT's table")
+                   help="run nothing: merge the attempt logs of these runs (one per mode) into OUT's table")
+    u.add_argument("--allow-code-change", action="store_true",
+                   help="resume OUT although its attempts ran under other code (the settings in OUT/run.json "
+                        "must match otherwise; each attempt records its commit)")
     _common(u, None)
     u.add_argument("--planner", choices=("rules", "table", "llm"), default="rules",
                    help="rules: plan from the task text (default); table: the table's constraints; "

@@ -9,6 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
+from langservo.atomic import replace_into
+
+VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".gif")
+
 
 @dataclass
 class VideoRecorder:
@@ -26,7 +30,7 @@ class VideoRecorder:
 
     def __post_init__(self) -> None:
         self.path = Path(self.path)
-        if self.path.suffix.lower() not in (".mp4", ".gif"):
+        if self.path.suffix.lower() not in VIDEO_SUFFIXES:
             raise ValueError(f"video path {self.path} must end in .mp4 or .gif")
 
     def add(self, frame: np.ndarray) -> None:
@@ -58,7 +62,7 @@ class VideoRecorder:
                 iio.imwrite(tmp, stack, duration=1000.0 / self.fps, loop=0)
             else:
                 iio.imwrite(tmp, stack, fps=self.fps, codec="libx264", macro_block_size=1)
-            os.replace(tmp, self.path)
+            replace_into(tmp, self.path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
