@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pybullet as pb
 import pytest
+from scipy.spatial.transform import Rotation
 
 from langservo.robot import Robot
 from langservo.sim import SimConfig, SimRobotConfig, SimWorld, panda, primitives
@@ -293,3 +294,51 @@ def test_unknown_prompt_errors_are_clear():
         obs = world.observe()
         with pytest.raises(KeyError, match="unknown phrase"):
             world.mask_for("the purple elephant", obs)
+
+
+@pytest.mark.parametrize("azimuth_deg", [-52.0, 45.0])
+def test_sideways_grasp_of_a_round_object_reaches_past_its_face(azimuth_deg):
+    # Approached aslant of the world axes, the corner of the bottle's bounding box lies 4 cm
+    # nearer than its round face: a grasp that stopped 3.5 cm past that corner closed in front
+    # of the bottle.
+    with make_world(96) as world:
+        scene = world.reset_task("rg18", np.random.default_rng(0), view="front", distractors=0)
+        robot = world.robot
+        hand = robot.hand_pose()
+        z = hand.R[:, 2] * np.array([1.0, 1.0, 0.0])
+        turn = math.radians(azimuth_deg) - math.atan2(z[1], z[0])
+        R = Rotation.from_rotvec([0.0, 0.0, turn]).as_matrix() @ hand.R
+        # Turned 45 deg about its axis, the bottle's bounding box (PyBullet's box around its turned
+        # local box) is 1.4x its width across.
+        bottle = np.array(pb.getBasePositionAndOrientation(scene.target.body, physicsClientId=world.client)[0])
+        pb.resetBasePositionAndOrientation(scene.target.body, bottle.tolist(),
+                                          pb.getQuaternionFromEuler([0.0, 0.0, math.pi / 4]),
+                                          physicsClientId=world.client)
+        robot.solve_ik(Pose(R, bottle - R[:, 2] * 0.3 + np.array([0.0, 0.0, 0.03])))
+        align_gripper(world, scene.target)
+        r = scene.grasp()
+        assert r.ok, r.reason
+        ok, reason = scene.check()
+        assert ok, reason
+
+
+def test_a_missed_grasp_is_reported_before_lifting():
+    with make_world(96) as world:
+        scene = world.reset_task("rg01", np.random.default_rng(0), view="top", distractors=0)
+        robot = world.robot
+        apple = np.array(pb.getBasePositionAndOrientation(scene.target.body, physicsClientId=world.client)[0])
+        align_gripper(world, scene.target)
+        # Nudge the apple out from under the fingers after the ray picked it: they shut on air.
+        real_close = robot.close_gripper
+
+        def close_after_nudge(prefer_body=None):
+            pb.resetBasePositionAndOrientation(scene.target.body, (apple + [0.0, 0.25, 0.0]).tolist(),
+                                              [0, 0, 0, 1], physicsClientId=world.client)
+            real_close(prefer_body)
+
+        robot.close_gripper = close_after_nudge
+        z_before = robot.hand_pose().t[2]
+        r = scene.grasp()
+        assert not r.ok and "missed" in r.reason and "closed fully" in r.reason, r.reason
+        assert robot.finger_width() < primitives.MISSED_WIDTH
+        assert robot.hand_pose().t[2] < z_before  # it descended and did not lift

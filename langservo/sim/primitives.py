@@ -7,9 +7,11 @@ and the primitive turns that image alignment into a 3-D motion:
 - `grasp`: cast the ray through the aligned pixel (default the gripper point (W/2, 4H/5); rays
   within 12 px are tried when it meets no object), take the hit link; the grasp point keeps the
   hit's sideways coordinate (horizontal, across the approach) and takes the link centre's
-  otherwise (at most 3.5 cm past the link's near side along the approach; fingertips >= 1 mm
-  above what it lies on for downward approaches). Go to a pre-grasp 8 cm before it along the approach axis (hand
-  orientation unchanged), descend along the approach axis, close, lift 15 cm.
+  otherwise (at most 3.5 cm past the link's near side along the approach: its bounding box's for
+  downward approaches, where the line through the grasp point first meets it for sideways ones;
+  fingertips >= 1 mm above what it lies on for downward approaches). Go to a pre-grasp 8 cm before
+  it along the approach axis (hand orientation unchanged), descend along the approach axis, close;
+  fingers shut on nothing are a missed grasp, reported before lifting; else lift 15 cm.
 - `place`: cast the ray through the aligned pixel past the carried object onto the container, move
   the carried object over that point above the container's rim, lower it, open, retract.
 - `pull`: grasp the handle, then move the hand with the joint: rigidly along the drawer's sliding
@@ -31,6 +33,9 @@ from scipy.spatial.transform import Rotation
 
 from langservo.sim.camera import pixel_ray
 from langservo.sim.robot import Pose
+
+# Finger width (m) under which closed fingers hold nothing between them: a missed grasp.
+MISSED_WIDTH = 0.002
 
 if TYPE_CHECKING:
     from langservo.sim.robot import SimRobot
@@ -136,6 +141,8 @@ def grasp(world: "SimWorld", pixel: tuple[float, float] | None = None, depth: fl
     goal = c + np.dot(hit.point - c, side) * side
     corners = np.array([[a, b, d] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for d in (lo[2], hi[2])])
     near = float(np.min(corners @ z))
+    if z[2] >= -0.7:  # sideways: a box's corner lies up to 40% nearer than a round object's face
+        near = max(near, _near_side(world, owner.body if owner is not None else hit.body, goal, z, near))
     if float(goal @ z) > near + depth:
         goal = goal + (near + depth - float(goal @ z)) * z
     if z[2] < -0.7:  # downward approach: fingertips no lower than just above what the object lies on
@@ -151,12 +158,30 @@ def grasp(world: "SimWorld", pixel: tuple[float, float] | None = None, depth: fl
         return PrimitiveResult(False, f"grasp: could not reach the grasp pose (IK error {dp:.3f} m)")
     robot.close_gripper(prefer_body=hit.body if owner is None or hit.body == owner.body else owner.body)
     held = robot.holding()
+    if held is None and robot.finger_width() < MISSED_WIDTH:
+        # Shut fingers hold nothing: say so before lifting, rather than after an empty lift.
+        return PrimitiveResult(False, "grasp: missed, the fingers closed fully on nothing")
     up = robot.hand_pose()
     robot.move_hand_to(Pose(up.R, up.t + np.array([0, 0, lift])), duration=0.6)
     world.step_time(0.2)
     if held is None:
         return PrimitiveResult(False, "grasp: the fingers closed on nothing")
     return PrimitiveResult(True, "grasp: closed on an object and lifted")
+
+
+def _near_side(world: "SimWorld", body: int, point: np.ndarray, z: np.ndarray, fallback: float) -> float:
+    """Where the approach line through `point` first meets `body` (its coordinate along `z`);
+    `fallback` when the line misses it. Other bodies on the line (particles, the table) are passed."""
+    start, end = point - z * 0.4, point + z * 0.4
+    for _ in range(8):
+        hit = pb.rayTest(start.tolist(), end.tolist(), physicsClientId=world.client)[0]
+        if hit[0] < 0:
+            return fallback
+        p = np.array(hit[3])
+        if hit[0] == body:
+            return float(p @ z)
+        start = p + z * 1e-3
+    return fallback
 
 
 def _held_and_below(world: "SimWorld", pixel: tuple[float, float] | None, verb: str,
