@@ -187,11 +187,17 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 # --- suite -----------------------------------------------------------------------------------
 def _cmd_suite(args: argparse.Namespace) -> int:
     from langservo.pipeline.frontends import PerceptionSetupError
-    from langservo.pipeline.suite import SuiteConfig, merge_runs, run_suite, run_suite_parallel
+    from langservo.pipeline.suite import SuiteConfig, merge_runs, planner_row_accuracy
+
+    from langservo.pipeline.seeds import merge_seed_runs, parse_seeds, seed_dirs
 
     if args.merge:
         try:
-            paths = merge_runs([Path(d) for d in args.merge], Path(args.out))
+            dirs = [Path(d) for d in args.merge]
+            if any(seed_dirs(d) for d in dirs):
+                paths = merge_seed_runs(dirs, Path(args.out), planner_row_acc=planner_row_accuracy())
+            else:
+                paths = merge_runs(dirs, Path(args.out))
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -209,17 +215,55 @@ def _cmd_suite(args: argparse.Namespace) -> int:
         print(f"error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
         return 2
     try:
-        if args.workers > 1:
-            summary = run_suite_parallel(config, args.workers)
-        else:
-            summary = run_suite(config, log=lambda line: print(line, flush=True))
+        seeds = parse_seeds(args.seeds) if args.seeds is not None else None
+        if seeds is not None and args.seed != 0:
+            raise ValueError("give either --seed or --seeds, not both")
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        if seeds is None:
+            return _print_summary(_run_one_seed(config, args.workers))
+        return _run_seeds(config, seeds, args.workers)
     except PerceptionSetupError as exc:
         print(f"error: {exc}", file=sys.stderr)
         print("stopped before the robot moved", file=sys.stderr)
         return 2
+
+
+def _run_one_seed(config: Any, workers: int) -> dict[str, Any]:
+    from langservo.pipeline.suite import run_suite, run_suite_parallel
+
+    if workers > 1:
+        return run_suite_parallel(config, workers)
+    return run_suite(config, log=lambda line: print(line, flush=True))
+
+
+def _print_summary(summary: dict[str, Any], prefix: str = "") -> int:
     for mode, avg in summary["average_success"].items():
-        print(f"{mode}: average success {100 * avg:.1f}% over {summary['targets_run'][mode]} targets")
+        print(f"{prefix}{mode}: average success {100 * avg:.1f}% over {summary['targets_run'][mode]} targets")
     print(json.dumps(summary["paths"]))
+    return 0
+
+
+def _run_seeds(config: Any, seeds: tuple[int, ...], workers: int) -> int:
+    """Each seed as its own resumable run in OUT/seed-<S>/, then OUT's table over the seeds."""
+    import dataclasses
+
+    from langservo.pipeline.seeds import seed_dir, write_seeds_report
+    from langservo.pipeline.suite import planner_row_accuracy
+
+    for seed in seeds:
+        one = dataclasses.replace(config, seed=seed, out_dir=seed_dir(config.out_dir, seed))
+        _print_summary(_run_one_seed(one, workers), prefix=f"seed {seed}: ")
+    paths = write_seeds_report({s: [seed_dir(config.out_dir, s)] for s in seeds}, Path(config.out_dir),
+                               planner_row_acc=planner_row_accuracy(), meta={"seeds": list(seeds)})
+    summary = json.loads(Path(paths["json"]).read_text(encoding="utf-8"))
+    for mode, data in summary["modes"].items():
+        a = data["average_success"]
+        print(f"{mode}: mean success {100 * a['mean']:.1f}% over seeds {list(seeds)} "
+              f"(min {100 * a['min']:.1f}%, max {100 * a['max']:.1f}%)")
+    print(json.dumps({k: str(v) for k, v in paths.items()}))
     return 0
 
 
@@ -294,6 +338,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     u.add_argument("--merge", nargs="+", metavar="RUN_DIR",
                    help="run nothing: merge the results.json of these runs (one per mode) into OUT's table")
     _common(u, None)
+    u.add_argument("--seeds", metavar="LIST",
+                   help="run every seed of LIST (e.g. 0-4 or 0,2,5), each in OUT/seed-<S>/, and write OUT's "
+                        "table of the means over seeds with their range (instead of --seed)")
     u.add_argument("--planner", choices=("rules", "table", "llm"), default="rules",
                    help="rules: plan from the task text (default); table: the table's constraints; "
                         "llm: an OpenAI-compatible model configured by LANGSERVO_LLM_* / OPENAI_* variables")

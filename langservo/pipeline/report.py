@@ -90,8 +90,11 @@ def markdown_table(summary: Mapping[str, Any], rows: Sequence[TaskRow] | None = 
     return "\n".join(lines) + "\n"
 
 
-def bar_chart(summary: Mapping[str, Any], path: Path, rows: Sequence[TaskRow] | None = None) -> Path:
-    """Grouped bars of success per table row: each of our modes and the paper's two columns."""
+def bar_chart(summary: Mapping[str, Any], path: Path, rows: Sequence[TaskRow] | None = None,
+              spread: Mapping[str, Mapping[str, tuple[float, float]]] | None = None,
+              title: str = "Robot control success per row of the paper's table") -> Path:
+    """Grouped bars of success per table row: each of our modes and the paper's two columns.
+    `spread`: per mode and row, a (low, high) range drawn as an error bar (e.g. min-max over seeds)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -101,21 +104,26 @@ def bar_chart(summary: Mapping[str, Any], path: Path, rows: Sequence[TaskRow] | 
     rows = list(rows or load_tasks())
     groups = _row_groups(rows)
     row_ids = list(groups)
-    series: list[tuple[str, list[float]]] = []
+    series: list[tuple[str, list[float], Any]] = []
     for m, data in summary["modes"].items():
-        series.append((MODE_TITLES.get(m, m), [data["row_success"].get(str(r), np.nan) for r in row_ids]))
-    series.append(("Paper CLIPU2Net", [groups[r][0].paper_row_success_clipu2net for r in row_ids]))
-    series.append(("Paper classical", [groups[r][0].paper_row_success_classical for r in row_ids]))
+        values = [data["row_success"].get(str(r), np.nan) for r in row_ids]
+        yerr = None
+        if spread is not None and m in spread:
+            lo_hi = [spread[m].get(str(r), (v, v)) for r, v in zip(row_ids, values)]
+            yerr = np.array([[v - lo for (lo, _), v in zip(lo_hi, values)], [hi - v for (_, hi), v in zip(lo_hi, values)]])
+        series.append((MODE_TITLES.get(m, m), values, yerr))
+    series.append(("Paper CLIPU2Net", [groups[r][0].paper_row_success_clipu2net for r in row_ids], None))
+    series.append(("Paper classical", [groups[r][0].paper_row_success_classical for r in row_ids], None))
     fig, ax = plt.subplots(figsize=(11, 4))
     width = 0.8 / len(series)
     x = np.arange(len(row_ids))
-    for i, (label, values) in enumerate(series):
-        ax.bar(x + (i - (len(series) - 1) / 2) * width, values, width, label=label)
+    for i, (label, values, yerr) in enumerate(series):
+        ax.bar(x + (i - (len(series) - 1) / 2) * width, values, width, label=label, yerr=yerr, capsize=2)
     ax.set_xticks(x, [f"row {r}\n{groups[r][0].context}" for r in row_ids], fontsize=7)
     ax.set_ylabel("success rate")
     ax.set_ylim(0, 1.05)
     ax.legend(fontsize=8, ncol=len(series))
-    ax.set_title("Robot control success per row of the paper's table")
+    ax.set_title(title)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
