@@ -79,44 +79,77 @@ def _stage_line(stage: Any) -> str:
     return f"[{stage.name}] {constraints} on {', '.join(stage.prompts.values())}: {servo}{prim} ({stage.duration_s:.1f} s)"
 
 
+def prepare_servo(args: argparse.Namespace, task_text: str) -> tuple[Any, Any, Any]:
+    """(perception factory, planner, suite row) for a run, before any scene is built.
+
+    The model first: an unreadable model folder raises `PerceptionSetupError` before any scene or
+    arm motion; a task without a simulated scene raises ValueError naming the known ones.
+    """
+    from langservo.pipeline.frontends import PerceptionFactory
+
+    factory = PerceptionFactory(args.perception, args.model, args.dtype, threads=args.threads).prepare()
+    planner = _planner(args)
+    try:
+        row = task_row_for(task_text)
+    except ValueError:
+        # A reworded task: plan it (text only) to find the scene with the same prompts. The
+        # attempt plans again with the first camera image, as the paper's planner does.
+        try:
+            plan_for_scene = planner.plan(task_text)
+        except Exception as exc:  # noqa: BLE001 - any planner failure: say so and stop
+            raise ValueError(f"cannot plan {task_text!r}: {exc}") from exc
+        row = task_row_for(task_text, plan_for_scene)
+    return factory, planner, row
+
+
 def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: Path | None) -> tuple[int, dict]:
     """Plan, build the scene, servo, record; returns (exit code, JSON log)."""
-    from tqdm import tqdm
+    from langservo.pipeline.frontends import PerceptionSetupError
 
-    from langservo.pipeline.environment import SimTaskEnvironment, make_sim_world
-    from langservo.pipeline.frontends import PerceptionFactory, PerceptionSetupError
-    from langservo.pipeline.recording import VideoRecorder
-    from langservo.pipeline.results import write_json_atomic
-    from langservo.pipeline.runner import TaskRunConfig, run_task
-    from langservo.pipeline.video import overlay_frame
-
-    # The model first: an unreadable model folder stops here, before any scene or arm motion.
     try:
-        factory = PerceptionFactory(args.perception, args.model, args.dtype, threads=args.threads).prepare()
+        factory, planner, row = prepare_servo(args, task_text)
     except PerceptionSetupError as exc:
         print(f"error: {exc}", file=sys.stderr)
         print("stopped before the robot moved", file=sys.stderr)
         return 2, {}
-    try:
-        planner = _planner(args)
-        try:
-            row = task_row_for(task_text)
-        except ValueError:
-            # A reworded task: plan it (text only) to find the scene with the same prompts. The
-            # attempt plans again with the first camera image, as the paper's planner does.
-            try:
-                plan_for_scene = planner.plan(task_text)
-            except Exception as exc:  # noqa: BLE001 - any planner failure: say so and stop
-                raise ValueError(f"cannot plan {task_text!r}: {exc}") from exc
-            row = task_row_for(task_text, plan_for_scene)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2, {}
+    record = run_servo(args, task_text, (factory, planner, row), out_dir, video)
+    paths = record["outputs"]
+    verdict = "success" if record["success"] else "FAILED"
+    print(f"{verdict}: {record['reason']}")
+    print(f"video: {paths['video'] or '(none)'}")
+    print(f"plot: {', '.join(paths['plots']) or '(none: no servo iterations)'}")
+    print(f"log: {paths['log']}")
+    return (0 if record["success"] else 1), record
+
+
+def run_servo(args: argparse.Namespace, task_text: str, prepared: tuple[Any, Any, Any], out_dir: Path,
+              video: Path | None, on_frame: Any = None, log: Any = None) -> dict:
+    """Run one prepared task (`prepare_servo`) in a new simulated world; returns the JSON log.
+
+    The video shows the eye-in-hand overlay beside a third-person view of the arm. `on_frame(event,
+    frame)` is called every control iteration with the `StepEvent` and that video frame (None
+    without a video); an exception it raises ends the attempt (the web page's cancel button).
+    `log(line)` gets the progress lines (default: print).
+    """
+    from tqdm import tqdm
+
+    from langservo.pipeline.environment import SimTaskEnvironment, make_sim_world
+    from langservo.pipeline.recording import VideoRecorder
+    from langservo.pipeline.results import write_json_atomic
+    from langservo.pipeline.runner import TaskRunConfig, run_task
+    from langservo.pipeline.video import SideBySide
+
+    log = log or (lambda line: print(line, flush=True))
+    factory, planner, row = prepared
     config = TaskRunConfig()
     world = make_sim_world(args.image_size, args.seed)
     try:
         env = SimTaskEnvironment.reset(world, row.id, args.seed, view=args.view)
         recorder = VideoRecorder(video) if video is not None else None
+        frames = SideBySide(world) if video is not None else None
         bars: dict[str, Any] = {}
 
         def on_step(ev: Any) -> None:
@@ -129,16 +162,19 @@ def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: P
             norm = ev.record.error_norm
             bar.set_postfix_str("lost" if ev.record.lost else f"|e|={norm:.2f}")
             bar.update(1)
+            frame = frames.frame(ev) if frames is not None else None
             if recorder is not None:
-                recorder.add(overlay_frame(ev))
+                recorder.add(frame)
+            if on_frame is not None:
+                on_frame(ev, frame)
 
         def on_stage(stage: Any) -> None:
             if stage.name in bars:
                 bars[stage.name].close()
-            print(_stage_line(stage), flush=True)
+            log(_stage_line(stage))
 
-        print(f"task: {task_text!r} -> scene {row.id} ({row.target}), {env.scene.view} view, "
-              f"perception {args.perception}", flush=True)
+        log(f"task: {task_text!r} -> scene {row.id} ({row.target}), {env.scene.view} view, "
+            f"perception {args.perception}")
         result = run_task(task_text, env, factory.for_env(env), planner=planner, config=config,
                           on_step=on_step, on_stage=on_stage)
         for bar in bars.values():
@@ -146,28 +182,29 @@ def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: P
         facts = env.describe()
     finally:
         world.close()
+    paths = _write_outputs(result, row, out_dir, recorder)
+    record = {"task_text": task_text, "scene": row.id, "perception": args.perception, "seed": args.seed,
+              "image_size": args.image_size, "start": facts, **result.to_dict(), "outputs": paths}
+    write_json_atomic(out_dir / "servo.json", record)
+    return record
+
+
+def _write_outputs(result: Any, row: Any, out_dir: Path, recorder: Any) -> dict[str, Any]:
+    """Write the video and one error plot per servoed stage; returns their paths (and the log's)."""
+    from langservo.control import plot_history
+
     out_dir.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Any] = {"video": None, "plots": [], "log": str(out_dir / "servo.json")}
     if recorder is not None:
         written = recorder.write()
         paths["video"] = None if written is None else str(written)
-    from langservo.control import plot_history
-
     for stage in result.stages:
         if stage.servo is not None and stage.servo.history:
             png = out_dir / f"errors_{stage.name}.png"
             plot_history(stage.servo.history, png, parts=stage.parts,
                          title=f"{row.id} {stage.name}: " + " ".join(c.kind for c in stage.constraints))
             paths["plots"].append(str(png))
-    record = {"task_text": task_text, "scene": row.id, "perception": args.perception, "seed": args.seed,
-              "image_size": args.image_size, "start": facts, **result.to_dict(), "outputs": paths}
-    write_json_atomic(out_dir / "servo.json", record)
-    verdict = "success" if result.success else "FAILED"
-    print(f"{verdict}: {result.reason}")
-    print(f"video: {paths['video'] or '(none)'}")
-    print(f"plot: {', '.join(paths['plots']) or '(none: no servo iterations)'}")
-    print(f"log: {paths['log']}")
-    return (0 if result.success else 1), record
+    return paths
 
 
 def _cmd_servo(args: argparse.Namespace) -> int:

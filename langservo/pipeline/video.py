@@ -47,3 +47,29 @@ def _scaled(f, s: int, cls):  # noqa: ANN001, ANN202 - SaliencyFeatures in, Sali
     return cls(point=pt, line=np.array([a, b, c_new]), angle=f.angle, endpoints=ends, elongation=f.elongation,
                area=f.area * s * s, confidence=f.confidence, lost=f.lost, reason=f.reason,
                eigenvalues=np.asarray(f.eigenvalues) * s * s)
+
+
+class SideBySide:
+    """Video frames of `overlay_frame` with a third-person view of the arm to their right.
+
+    The overview (`langservo.sim.overview`, a TinyRenderer frame of the whole arm: ~0.1 s at 336 px
+    here) is rendered at the overlay's height, once per control iteration.
+    """
+
+    def __init__(self, world, threshold: float = 0.5) -> None:  # noqa: ANN001 - a SimWorld
+        self.world = world
+        self.threshold = threshold
+        self._camera = None
+
+    def frame(self, event: StepEvent) -> np.ndarray:
+        """(H, W + H, 3) uint8: the eye-in-hand overlay, then the overview."""
+        left = overlay_frame(event, self.threshold)
+        h = left.shape[0]
+        if self._camera is None:  # one camera (and one ghost arm) per world, sized by the first frame
+            from langservo.sim.overview import OverviewCamera, OverviewConfig
+
+            self._camera = OverviewCamera(self.world, OverviewConfig(width=h, height=h))
+        right = self._camera.render()
+        if right.shape[0] != h:
+            right = cv2.resize(right, (h, h), interpolation=cv2.INTER_AREA)
+        return np.concatenate([left, right], axis=1)
