@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "langservo.data.commands",          # datagen
     "langservo.training.commands",      # train
     "langservo.evaluation.commands",    # eval
+    "langservo.app.commands",           # app (web page; needs the [app] extra)
 )
 
 

@@ -13,6 +13,9 @@ from langservo.planning.kinds import KindTable
 from langservo.planning.llm import LLMError, LLMPlanner
 from langservo.planning.rules import RulePlanner
 
+# What a planner raises for a bad instruction or setting: reported as an error, not a traceback.
+PLAN_ERRORS = (ValueError, KeyError, FileNotFoundError, LLMError)
+
 
 def _add_planner_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--planner", choices=("rules", "llm"), default="rules", help="rule planner (offline, default) or an LLM")
@@ -47,7 +50,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             raise FileNotFoundError(f"image file {args.image} does not exist")
         planner = planner_from_args(args)
         plan = planner.plan(args.text, args.image)
-    except (ValueError, KeyError, FileNotFoundError, LLMError) as exc:
+    except PLAN_ERRORS as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     if plan.origin.startswith("llm (fell back"):
@@ -59,7 +62,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 def _cmd_plan_eval(args: argparse.Namespace) -> int:
     try:
         report = plan_eval(planner_from_args(args))
-    except (ValueError, KeyError, FileNotFoundError, LLMError) as exc:
+    except PLAN_ERRORS as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     print(json.dumps(report.to_dict(), indent=2) if args.json else report.to_markdown())

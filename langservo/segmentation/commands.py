@@ -83,19 +83,29 @@ def overlay(rgb: np.ndarray, maps: np.ndarray, alpha: float = 0.55) -> np.ndarra
     return np.clip(out + 0.5, 0, 255).astype(np.uint8)
 
 
-def run_segment(args: argparse.Namespace) -> int:
-    import numpy as np
+def load_segmenter(model: str | None = None, device: str = "cpu", backbone: str | None = None,
+                   precision: str = "auto"):  # noqa: ANN201 - a SegmentationPredictor (torch imported lazily)
+    """The predictor `langservo segment` uses: `load_model(model)` (None: the built-in model) at `precision`."""
     import torch
 
     from .loading import load_model
-    from .predictor import SegmentationPredictor, check_prompts, load_rgb
+    from .predictor import SegmentationPredictor
+
+    net = load_model(model, device=device, backbone=backbone)
+    dtype = torch.bfloat16 if inference_precision(precision, device) == "bf16" else None
+    return SegmentationPredictor(net, device=device, dtype=dtype)
+
+
+def run_segment(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .predictor import check_prompts, load_rgb
 
     try:
         prompts = check_prompts(args.prompt)
         rgb = load_rgb(args.image)
-        model = load_model(args.model, device=args.device, backbone=args.backbone)
-        dtype = torch.bfloat16 if inference_precision(args.precision, args.device) == "bf16" else None
-        maps = SegmentationPredictor(model, device=args.device, dtype=dtype).predict(rgb, prompts)
+        predictor = load_segmenter(args.model, args.device, args.backbone, args.precision)
+        maps = predictor.predict(rgb, prompts)
     except USER_ERRORS as exc:
         print(f"langservo segment: error: {exc}", file=sys.stderr)
         return 2
