@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test demo bench clean app app-setup
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -27,6 +27,16 @@ bench: $(STAMP)
 	$(PY) bench/segmentation.py
 	$(PY) bench/control.py
 	$(PY) bench/sim.py
+
+# The web page (optional extra). app-setup also installs what its browser tests drive: Playwright on
+# Debian's Chromium (`playwright install` cannot download a browser here); apt needs root.
+app-setup: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[app]' playwright
+	@test -x /usr/bin/chromium || { apt-get update -qq && apt-get install -y -qq chromium; }
+
+app: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[app]'
+	$(VENV)/bin/langservo app
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache
