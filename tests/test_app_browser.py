@@ -33,6 +33,7 @@ from langservo.app.samples import samples  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 START_TIMEOUT_S = 240
 SEGMENT_TIMEOUT_MS = 300_000  # the first request loads the model; this machine is shared
+pytestmark = pytest.mark.e2e  # a server start, a model load and a browser: minutes on a busy 2-core machine
 
 
 def _free_port() -> int:
@@ -144,13 +145,17 @@ def test_bad_uploads_get_a_clear_message(page, tmp_path):
     page.set_input_files("#seg-upload input[type=file]", str(fake))
     page.wait_for_function("document.querySelector('#seg-message').innerText.includes('not an image')",
                            timeout=30_000)
+    assert "/tmp" not in page.inner_text("#seg-message")  # no server paths on the page
+    page.reload()
+    page.wait_for_selector("#seg-run", timeout=60_000)
     big = tmp_path / "big.png"
     rng = np.random.default_rng(0)
     Image.fromarray(rng.integers(0, 255, (800, 800, 3), dtype=np.uint8)).save(big)  # ~1.9 MB > the 1 MB limit
     page.set_input_files("#seg-upload input[type=file]", str(big))
-    page.wait_for_function("document.body.innerText.toLowerCase().includes('exceed')"
-                           " || document.body.innerText.toLowerCase().includes('too large')"
-                           " || document.querySelector('#seg-message').innerText.includes('MB')", timeout=30_000)
+    # Gradio refuses it before the upload (its toast names the file and the limit)
+    page.wait_for_function("document.body.innerText.includes('exceed the maximum allowed size of 1.0')",
+                           timeout=30_000)
+    page.screenshot(path=str(tmp_path / "too-large.png"), full_page=True)
     page.click("#seg-run")  # nothing usable was uploaded: the page says so instead of running
     page.wait_for_function("document.querySelector('#seg-message').innerText.includes('no image')", timeout=30_000)
 
@@ -170,7 +175,6 @@ def test_plan_an_instruction_and_a_failure(page):
     assert "no known verb pattern" in page.inner_text("#plan-summary")
 
 
-@pytest.mark.e2e
 def test_run_a_suite_task_with_oracle_masks_to_its_outcome(page, tmp_path):
     page.click("#tab-run-button")
     page.fill("#run-typed input, #run-typed textarea", "grasp the apple")  # rg01; oracle, 128 px, top view
@@ -192,7 +196,6 @@ def test_run_a_suite_task_with_oracle_masks_to_its_outcome(page, tmp_path):
     assert frame.shape[1] == 2 * frame.shape[0]  # the eye-in-hand overlay beside the third-person view
 
 
-@pytest.mark.e2e
 def test_a_run_can_be_cancelled_and_sessions_are_separate(page, browser, server):
     page.click("#tab-run-button")
     page.fill("#run-typed input, #run-typed textarea", "put the lemon in the bowl")
@@ -201,6 +204,7 @@ def test_a_run_can_be_cancelled_and_sessions_are_separate(page, browser, server)
                            timeout=180_000)
     other = browser.new_context().new_page()  # a second person: sees no run, and cannot cancel this one
     other.goto(server)
+    other.wait_for_selector("#seg-run", timeout=60_000)
     other.click("#tab-run-button")
     other.click("#run-cancel")
     other.wait_for_function("document.querySelector('#run-status textarea').value.includes('nothing is running')",

@@ -27,7 +27,7 @@ def _segmentation() -> core.Segmentation:
 def test_uploads_that_are_not_images_or_too_large_are_refused(tmp_path):
     text = tmp_path / "notes.png"
     text.write_text("not a picture")
-    with pytest.raises(core.AppError, match="notes.png is not an image"):
+    with pytest.raises(core.AppError, match="notes.png is not an image this page can read"):
         core.read_image(text)
     big = tmp_path / "big.png"
     Image.fromarray(np.random.default_rng(0).integers(0, 255, (600, 600, 3), dtype=np.uint8)).save(big)

@@ -58,8 +58,8 @@ def _check_pixels(path: Path) -> None:
     try:
         with Image.open(path) as im:
             w, h = im.size
-    except (UnidentifiedImageError, OSError) as exc:
-        raise AppError(f"{path.name} is not an image (PNG/JPEG expected): {exc}") from exc
+    except (UnidentifiedImageError, OSError) as exc:  # PIL's message names the server's path: not shown
+        raise AppError(f"{path.name} is not an image this page can read: upload a PNG or JPEG file") from exc
     if max(w, h) > MAX_SIDE_PX:
         raise AppError(f"{path.name} is {w}x{h} px; this page takes images up to {MAX_SIDE_PX} px a side")
 

@@ -6,7 +6,6 @@ session its own copy) and every request writes into its own folder (`Workspace`)
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 from typing import Any
 
@@ -153,9 +152,12 @@ def _run(choice: str, typed: str, perception: str, seed: float, view: str, size:
     key = request.session_hash or ""
     _JOBS[key] = job
     try:
+        shown = None
         while not job.wait(POLL_S):
             status, frame = job.progress()
-            yield status, frame, None, [], f"running {text!r} ..."
+            if status != shown:  # a new iteration: send its frame (each one is encoded and sent)
+                shown = status
+                yield status, frame, None, [], f"running {text!r} ..."
         status, frame = job.progress()
         outputs = (job.record or {}).get("outputs", {})
         yield status, frame, outputs.get("video"), outputs.get("plots", []), job.outcome()
@@ -193,9 +195,15 @@ def _run_tab(workspace: Workspace) -> None:
         status = gr.Textbox(label="progress", lines=4, interactive=False, elem_id="run-status")
         live = gr.Image(label="eye-in-hand with overlays | third-person view", interactive=False, elem_id="run-live")
     outcome = gr.Markdown(elem_id="run-outcome")
-    video = gr.Video(label="video: eye-in-hand with overlays beside a third-person view", elem_id="run-video")
-    plots = gr.Gallery(label="error and Jacobian condition per stage", columns=2, elem_id="run-plots")
-    go.click(functools.partial(_run, workspace=workspace),
+    with gr.Row():
+        video = gr.Video(label="video: eye-in-hand with overlays beside a third-person view", height=360,
+                         elem_id="run-video")
+        plots = gr.Gallery(label="error and Jacobian condition per stage", columns=2, height=360,
+                           object_fit="contain", elem_id="run-plots")
+    def run(choice, typed, perception, seed, view, size, model, request: gr.Request):  # noqa: ANN001, ANN202
+        yield from _run(choice, typed, perception, seed, view, size, model, workspace, request)
+
+    go.click(run,
              [task, typed, perception, seed, view, size, model], [status, live, video, plots, outcome])
     stop.click(_cancel, None, status)
 
