@@ -152,3 +152,12 @@ def test_overview_shows_the_arm_and_leaves_the_eye_in_hand_view_alone():
     assert view.shape == (120, 120, 3) and parked[2] < -10
     spread = view.max(axis=2).astype(int) - view.min(axis=2)
     assert ((spread < 8) & (view.mean(axis=2) > 90)).sum() > 400  # the white-grey Panda (the background is bluish)
+
+
+def test_app_command_is_registered_and_checks_its_port(capsys):
+    from langservo.cli import build_parser, main
+
+    assert build_parser().parse_args(["app"]).port == 7860
+    assert main(["app", "--port", "70000"]) == 2
+    err = capsys.readouterr().err
+    assert "--port must be 1..65535" in err or "pip install -e '.[app]'" in err

@@ -198,7 +198,7 @@ def _run_tab(workspace: Workspace) -> None:
     with gr.Row():
         video = gr.Video(label="video: eye-in-hand with overlays beside a third-person view", height=360,
                          elem_id="run-video")
-        plots = gr.Gallery(label="error and Jacobian condition per stage", columns=2, height=360,
+        plots = gr.Gallery(label="error and Jacobian condition per stage", columns=1, height="auto",
                            object_fit="contain", elem_id="run-plots")
     def run(choice, typed, perception, seed, view, size, model, request: gr.Request):  # noqa: ANN001, ANN202
         yield from _run(choice, typed, perception, seed, view, size, model, workspace, request)
