@@ -31,7 +31,7 @@ bench: $(STAMP)
 # The web page (optional extra). app-setup also installs what its browser tests drive: Playwright on
 # Debian's Chromium (`playwright install` cannot download a browser here); apt needs root.
 app-setup: $(STAMP)
-	$(PY) -m pip install --quiet -e '.[app]' playwright
+	$(PY) -m pip install --quiet -e '.[app,app-test]'
 	@test -x /usr/bin/chromium || { apt-get update -qq && apt-get install -y -qq chromium; }
 
 app: $(STAMP)
