@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import signal
 import sys
 import threading
 
@@ -33,6 +34,8 @@ def run_app(args: argparse.Namespace) -> int:
     demo = build_app()
     # Load the built-in model while the server starts, so that the first Segment click does not wait for it.
     threading.Thread(target=core.warm_up, name="langservo-warm-up", daemon=True).start()
+    # SIGTERM (a service manager, a test's cleanup) exits like Ctrl-C, so the per-request folders are removed.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     print(f"langservo app: http://{args.host}:{args.port}/", flush=True)
     demo.queue(default_concurrency_limit=2).launch(
         server_name=args.host, server_port=args.port, max_file_size=int(args.max_upload_mb * 2**20),
