@@ -22,6 +22,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "langservo.training.commands",      # train
     "langservo.evaluation.commands",    # eval
     "langservo.weights.commands",       # weights list/fetch/convert
+    "langservo.app.commands",           # app (web page; needs the [app] extra)
 )
 
 

@@ -126,14 +126,16 @@ def _write_outputs(out_dir: Path, row: Any, result: Any, recorder: Any) -> dict[
     return paths
 
 
-def _prepare(args: argparse.Namespace, task_text: str, out_dir: Path, video: Path | None) -> tuple[Any, Any, Any]:
-    """(perception factory, planner, scene row), or ValueError / PerceptionSetupError saying what is wrong;
-    nothing has moved yet."""
+def prepare_servo(args: argparse.Namespace, task_text: str, out_dir: Path | None = None,
+                  video: Path | None = None) -> tuple[Any, Any, Any]:
+    """(perception factory, planner, scene row) for a run, or ValueError / PerceptionSetupError saying
+    what is wrong (the output paths, when given, the model, the task); nothing has moved yet."""
     from langservo.pipeline.frontends import PerceptionFactory
 
-    problem = check_outputs(out_dir, video)
-    if problem is not None:
-        raise ValueError(problem)
+    if out_dir is not None:
+        problem = check_outputs(out_dir, video)
+        if problem is not None:
+            raise ValueError(problem)
     # The model first: an unreadable model folder stops here, before any scene or arm motion.
     factory = PerceptionFactory(args.perception, args.model, args.dtype, threads=args.threads,
                                 latency=args.perception_latency, background=args.async_perception).prepare()
@@ -152,20 +154,23 @@ def _prepare(args: argparse.Namespace, task_text: str, out_dir: Path, video: Pat
 
 
 class _Progress:
-    """The servo command's callbacks: a progress bar per stage, video frames, one line per stage, and
-    servo.json rewritten (status "running") as each stage ends."""
+    """The servo run's callbacks: a progress bar per stage, video frames (the eye-in-hand overlay beside
+    a third-person view), one line per stage, and servo.json rewritten (status "running") as each
+    stage ends. `on_frame(event, frame)` sees every iteration; an exception it raises ends the run."""
 
-    def __init__(self, max_iterations: int, recorder: Any, write_partial: Any) -> None:
+    def __init__(self, max_iterations: int, recorder: Any, frames: Any, write_partial: Any,
+                 on_frame: Any = None, log: Any = None) -> None:
         self.max_iterations = max_iterations
         self.recorder = recorder
+        self.frames = frames  # pipeline.video.SideBySide, or None without a video
         self.write_partial = write_partial  # called with the stages done so far
+        self.on_frame = on_frame
+        self.log = log or (lambda line: print(line, flush=True))
         self.bars: dict[str, Any] = {}
         self.done: list[Any] = []
 
     def on_step(self, ev: Any) -> None:
         from tqdm import tqdm
-
-        from langservo.pipeline.video import overlay_frame
 
         bar = self.bars.get(ev.stage)
         if bar is None:
@@ -174,13 +179,16 @@ class _Progress:
                                              file=sys.stderr, dynamic_ncols=True)
         bar.set_postfix_str("lost" if ev.record.lost else f"|e|={ev.record.error_norm:.2f}")
         bar.update(1)
+        frame = self.frames.frame(ev) if self.frames is not None else None
         if self.recorder is not None:
-            self.recorder.add(overlay_frame(ev))
+            self.recorder.add(frame)
+        if self.on_frame is not None:
+            self.on_frame(ev, frame)
 
     def on_stage(self, stage: Any) -> None:
         if stage.name in self.bars:
             self.bars[stage.name].close()
-        print(_stage_line(stage), flush=True)
+        self.log(_stage_line(stage))
         self.done.append(stage)
         self.write_partial(list(self.done))
 
@@ -189,21 +197,18 @@ class _Progress:
             bar.close()
 
 
-def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: Path | None) -> tuple[int, dict]:
-    """Plan, build the scene, servo, record; returns (exit code, JSON log). servo.json is written after
-    every stage and on Ctrl-C (status "interrupted", the stage it stopped in named)."""
+def run_servo(args: argparse.Namespace, task_text: str, prepared: tuple[Any, Any, Any], out_dir: Path,
+              video: Path | None, on_frame: Any = None, log: Any = None) -> dict[str, Any]:
+    """Run one prepared task (`prepare_servo`) in a new simulated world; returns servo.json's content.
+    servo.json is written after every stage and at the end; on Ctrl-C its status is "interrupted"
+    with the stage it stopped in named. `log(line)` gets the progress lines (default: print)."""
     from langservo.pipeline.environment import SimTaskEnvironment, make_sim_world
-    from langservo.pipeline.frontends import PerceptionSetupError
     from langservo.pipeline.recording import VideoRecorder
     from langservo.pipeline.results import write_json_atomic
     from langservo.pipeline.runner import RunInterrupted, TaskResult, TaskRunConfig, run_task
+    from langservo.pipeline.video import SideBySide
 
-    try:
-        factory, planner, row = _prepare(args, task_text, out_dir, video)
-    except (ValueError, PerceptionSetupError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        print("stopped before the robot moved", file=sys.stderr)
-        return 2, {}
+    factory, planner, row = prepared
     out_dir.mkdir(parents=True, exist_ok=True)
     config = TaskRunConfig()
     world = make_sim_world(args.image_size, args.seed)
@@ -212,10 +217,12 @@ def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: P
     try:
         env = SimTaskEnvironment.reset(world, row.id, args.seed, view=args.view)
         facts = env.describe()
-        progress = _Progress(config.servo.max_iterations, recorder, lambda stages: write_json_atomic(
-            log_path, _servo_log(task_text, row, args, facts, TaskResult(False, "running", None, stages), "running", {})))
-        print(f"task: {task_text!r} -> scene {row.id} ({row.target}), {env.scene.view} view, "
-              f"perception {args.perception}", flush=True)
+        progress = _Progress(config.servo.max_iterations, recorder, SideBySide(world) if video is not None else None,
+                             lambda stages: write_json_atomic(log_path, _servo_log(
+                                 task_text, row, args, facts, TaskResult(False, "running", None, stages), "running", {})),
+                             on_frame=on_frame, log=log)
+        progress.log(f"task: {task_text!r} -> scene {row.id} ({row.target}), {env.scene.view} view, "
+                     f"perception {args.perception}")
         status = "done"
         try:
             result = run_task(task_text, env, factory.for_env(env), planner=planner, config=config,
@@ -227,15 +234,29 @@ def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: P
         world.close()
     record = _servo_log(task_text, row, args, facts, result, status, _write_outputs(out_dir, row, result, recorder))
     write_json_atomic(log_path, record)
-    if status == "interrupted":
-        print(f"interrupted in the {result.failed_stage} stage; log: {log_path}", file=sys.stderr)
+    return record
+
+
+def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: Path | None) -> tuple[int, dict]:
+    """Plan, build the scene, servo, record; returns (exit code, JSON log)."""
+    from langservo.pipeline.frontends import PerceptionSetupError
+
+    try:
+        prepared = prepare_servo(args, task_text, out_dir, video)
+    except (ValueError, PerceptionSetupError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        print("stopped before the robot moved", file=sys.stderr)
+        return 2, {}
+    record = run_servo(args, task_text, prepared, out_dir, video)
+    log_path = record["outputs"]["log"]
+    if record["status"] == "interrupted":
+        print(f"interrupted in the {record['failed_stage']} stage; log: {log_path}", file=sys.stderr)
         return 130, record
-    verdict = "success" if result.success else "FAILED"
-    print(f"{verdict}: {result.reason}")
+    print(f"{'success' if record['success'] else 'FAILED'}: {record['reason']}")
     print(f"video: {record['outputs']['video'] or '(none)'}")
     print(f"plot: {', '.join(record['outputs']['plots']) or '(none: no servo iterations)'}")
     print(f"log: {log_path}")
-    return (0 if result.success else 1), record
+    return (0 if record["success"] else 1), record
 
 
 def _cmd_servo(args: argparse.Namespace) -> int:

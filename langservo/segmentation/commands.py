@@ -94,6 +94,20 @@ def overlay(rgb: np.ndarray, maps: np.ndarray, alpha: float = 0.55) -> np.ndarra
     return np.clip(out + 0.5, 0, 255).astype(np.uint8)
 
 
+def load_segmenter(model: str | None = None, device: str = "cpu", backbone: str | None = None,
+                   precision: str = "auto"):  # noqa: ANN201 - a SegmentationPredictor (torch imported lazily)
+    """A predictor for a model as `segment --model` names it (None: the built-in model; a folder; "paper"),
+    at `precision`: what the web page segments with."""
+    import torch
+
+    from .loading import load_model
+    from .predictor import SegmentationPredictor
+
+    net = load_model(model, device=device, backbone=backbone)
+    dtype = torch.bfloat16 if inference_precision(precision, device) == "bf16" else None
+    return SegmentationPredictor(net, device=device, dtype=dtype)
+
+
 def check_segment_inputs(args: argparse.Namespace) -> str | None:
     """What is wrong with `segment`'s arguments, checked before torch is imported (seconds): the image
     file, the prompts and the output folder. None when they look usable."""

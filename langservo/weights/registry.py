@@ -72,3 +72,9 @@ def require(name: str) -> tuple[Path, ...]:
     if missing:
         raise WeightsMissingError(missing_message(name, missing, folder))
     return tuple(folder / f.name for f in files)
+
+
+def available(name: str) -> bool:
+    """Whether every file of a named model is in the weights cache (nothing is downloaded)."""
+    folder = weights_dir()
+    return all((folder / f.name).is_file() for f in model_files(name))
