@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "langservo.data.commands",          # datagen
     "langservo.training.commands",      # train
     "langservo.evaluation.commands",    # eval
+    "langservo.ros.commands",           # ros node, ros sim
 )
 
 
