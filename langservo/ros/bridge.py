@@ -371,7 +371,8 @@ class BridgeTaskEnvironment:
 
     def _lower_over(self, pixel: Pixel | None, clearance: float) -> None:
         """Move the carried object along the camera ray through `pixel` until its underside is `clearance`
-        m above the nearest (rim) depth of the target; without depth, `approach_distance` stands in."""
+        m short of the target's median seen depth (into a container, past its rim: released low, the object
+        falls little and lands where the ray points); without depth, `approach_distance` stands in."""
         c = self.config
         ray, _ = self._ray(pixel)
         carried = self.maps.get("carried")
@@ -381,7 +382,7 @@ class BridgeTaskEnvironment:
             else np.zeros(0)
         obj = self._depths(held) if held is not None else np.zeros(0)
         g = np.asarray(c.grasp_point, dtype=float)
-        z_rim = float(np.percentile(rim, 10)) if rim.size else c.approach_distance
+        z_rim = float(np.median(rim)) if rim.size else c.approach_distance
         if obj.size:
             K = self._K(self.frame.rgb.shape)
             radius = math.sqrt(float(held.sum()) / math.pi) * float(np.median(obj)) / K[0, 0]

@@ -63,10 +63,10 @@ class FrameBuffer:
         """The first frame that arrived at or after `after` and is stamped at or after `stamp_after` (a
         frame taken once the motion stopped, not one still in transit), waiting up to `timeout` s
         (None: none came)."""
-        end = self.clock() + timeout
+        end = time.monotonic() + timeout  # real waiting, whatever clock stamps the arrivals
         with self._cond:
             while self._frame is None or self._frame.received < after or self._frame.stamp < stamp_after:
-                left = end - self.clock()
+                left = end - time.monotonic()
                 if left <= 0:
                     return None
                 self._cond.wait(left)

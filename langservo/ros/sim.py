@@ -135,7 +135,7 @@ class SimRobotNode:
                     self._publish_frame()
                 next_frame = max(next_frame + 1.0 / cfg.camera_rate, now)
             if now >= next_joints:
-                self._publish_joints()
+                self._publish_joints(now)
                 next_joints = max(next_joints + 1.0 / cfg.joint_state_rate, now)
             if now >= next_truth:
                 ok, why = self.env.check()
@@ -193,16 +193,17 @@ class SimRobotNode:
             self._mask_pub.publish(msgs.image_msg(labels, stamp, frame, "mono8"))
         self._image_pub.publish(msgs.image_msg(obs.rgb, stamp, frame, "rgb8"))
 
-    def _publish_joints(self) -> None:
+    def _publish_joints(self, now: float) -> None:
+        """Joint states stamped `now`, the wall time the physics has advanced to (the dead-man test reads
+        the stamps)."""
         q = self.robot.joint_positions()
-        now = time.monotonic()
         vel = np.zeros_like(q) if self._q_last is None else (q - self._q_last[1]) / max(now - self._q_last[0], 1e-6)
         self._q_last = (now, q)
         msg = JointState(name=[f"panda_joint{i + 1}" for i in range(len(q))] + ["panda_finger_joint1",
                                                                                 "panda_finger_joint2"],
                          position=[float(x) for x in q] + [self.robot.finger_width() / 2] * 2,
                          velocity=[float(x) for x in vel] + [0.0, 0.0])
-        msg.header.stamp = rospy.Time.now()
+        msg.header.stamp = rospy.Time.from_sec(now)
         self._joint_pub.publish(msg)
 
 

@@ -1,0 +1,232 @@
+"""The ROS node and the simulated ROS robot through a real roscore, as separate processes.
+
+Each test starts roscore on a free port (its own ROS_MASTER_URI, ROS_HOME and log folder), `langservo ros
+sim`, `langservo ros node` and a recorder (tests/ros_probe.py), each in its own process group; the fixture's
+finalizer stops them all, also when a test fails. Skipped only where ROS 1 is not installed (CI installs it:
+`make ros-setup`). Oracle masks come through the test hook (the sim's ~test/masks, the node's ~test_oracle).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rospy")
+if shutil.which("roscore") is None:
+    pytest.skip("roscore is not installed (make ros-setup)", allow_module_level=True)
+
+pytestmark = pytest.mark.e2e
+REPO = Path(__file__).resolve().parents[1]
+PROBE = REPO / "tests" / "ros_probe.py"
+TASK = "put the strawberry in the bowl"
+SIM_ARGS = ["_task:=pp01", "_seed:=1", "_view:=top", "_test_masks:=true"]
+NODE_ARGS = ["_perception:=oracle", "_test_oracle:=true", "_masks_topic:=/langservo_sim/test/masks",
+             "_masks_legend_topic:=/langservo_sim/test/legend", "_depth_topic:=camera/aligned_depth_to_color/image_raw",
+             "_view_service:=/langservo_sim/view_place_target"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Ros:
+    """roscore and the processes of one test; `close()` ends every process group it started."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        port = _free_port()
+        self.env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1",
+                        ROS_HOME=str(tmp / "ros_home"), ROS_LOG_DIR=str(tmp / "ros_log"),
+                        PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.start("roscore", ["roscore", "-p", str(port)])
+        self._wait_master()
+        self.record = tmp / "record.jsonl"
+        self.start("recorder", [sys.executable, str(PROBE), "record", str(self.record)])
+        self._offset = 0
+        self.rows: list[dict] = []
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+        log = open(self.tmp / f"{name}.log", "w")
+        p = subprocess.Popen(argv, env=self.env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        self.procs[name] = p
+        return p
+
+    def langservo(self, name: str, what: str, args: list[str]) -> subprocess.Popen:
+        return self.start(name, [sys.executable, "-m", "langservo.cli", "ros", what, *args])
+
+    def log(self, name: str) -> str:
+        return (self.tmp / f"{name}.log").read_text(errors="replace")
+
+    def _wait_master(self) -> None:
+        import rosgraph
+
+        master = rosgraph.Master("/langservo_test", master_uri=self.env["ROS_MASTER_URI"])
+        end = time.time() + 30
+        while time.time() < end:
+            try:
+                master.getPid()
+                return
+            except Exception:  # noqa: BLE001 - not up yet
+                time.sleep(0.2)
+        raise RuntimeError("roscore did not come up in 30 s:\n" + self.log("roscore"))
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
+        p = self.procs[name]
+        if p.poll() is None:
+            os.killpg(p.pid, sig)
+            p.wait(10)
+
+    def close(self) -> None:
+        for name in reversed(list(self.procs)):
+            p = self.procs[name]
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGINT)
+        for name, p in self.procs.items():
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(5)
+
+    # --- what the recorder saw --------------------------------------------------------------------
+    def poll(self) -> list[dict]:
+        if self.record.exists():
+            with open(self.record) as fh:
+                fh.seek(self._offset)
+                chunk = fh.read()
+            complete = chunk[:chunk.rfind("\n") + 1]
+            self._offset += len(complete.encode())
+            self.rows += [json.loads(line) for line in complete.splitlines() if line]
+        return self.rows
+
+    def wait_for(self, pred, timeout: float, what: str) -> dict:
+        end = time.time() + timeout
+        while time.time() < end:
+            for r in self.poll():
+                if pred(r):
+                    return r
+            time.sleep(0.02)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}; node log:\n{self._tail('node')}")
+
+    def _tail(self, name: str) -> str:
+        try:
+            return self.log(name)[-3000:]
+        except FileNotFoundError:
+            return "(no log)"
+
+    def topic(self, name: str) -> list[dict]:
+        return [r for r in self.poll() if r["topic"] == name]
+
+    def send_task(self, text: str = TASK) -> None:
+        subprocess.run([sys.executable, str(PROBE), "task", text], env=self.env, check=True, timeout=60)
+
+    def service(self, name: str) -> str:
+        return subprocess.run(["rosservice", "call", name], env=self.env, capture_output=True, text=True,
+                              timeout=30).stdout
+
+    def result(self, timeout: float) -> dict:
+        r = self.wait_for(lambda r: r["topic"] == "/langservo/result", timeout, "the node's ~result")
+        return json.loads(r["data"])
+
+    def grasp_steps(self, n: int, timeout: float = 120) -> None:
+        self.wait_for(lambda r: r["topic"] == "/langservo/progress" and json.loads(r["data"]).get("iteration", -1)
+                      >= n, timeout, f"{n} servo iterations")
+
+
+@pytest.fixture
+def ros(tmp_path: Path):
+    r = Ros(tmp_path)
+    try:
+        r.wait_for(lambda x: x["topic"] == "probe", 30, "the recorder")
+        yield r
+    finally:
+        r.close()
+
+
+def _start(ros: Ros, node_args: list[str] = (), sim_args: list[str] = ()) -> None:
+    ros.langservo("sim", "sim", SIM_ARGS + list(sim_args))
+    ros.langservo("node", "node", NODE_ARGS + list(node_args))
+    ros.wait_for(lambda r: r["topic"] == "/joint_states", 120, "the sim's joint states")
+
+
+def _moving(r: dict) -> bool:
+    return r["topic"] == "/servo/command" and any(abs(x) > 1e-9 for x in r["v"])
+
+
+def test_strawberry_in_the_bowl_through_ros(ros: Ros) -> None:
+    # The shared test machine runs the sim far below its camera rate at times; the generous limits here keep
+    # this a test of the loop, the fault tests below hold the real 0.2 s / 0.5 s limits.
+    _start(ros, ["_max_image_age:=3.0"], ["_dead_man:=1.0"])
+    ros.send_task()
+    result = ros.result(400)
+    assert result["success"], result
+    assert [s["stage"] for s in result["stages"]] == ["grasp", "place"]
+    assert all(s["converged"] for s in result["stages"])
+    t_done = time.time()
+    truth = ros.wait_for(lambda r: r["topic"] == "/langservo_sim/test/ground_truth" and r["t"] > t_done + 1.0,
+                         10, "the ground truth after the run")
+    assert json.loads(truth["data"])["success"], truth
+
+
+def test_camera_lost_mid_stage_zeroes_commands_and_ends_the_run(ros: Ros) -> None:
+    _start(ros)
+    ros.send_task()
+    ros.grasp_steps(5)
+    t_off = time.time()
+    assert "success: True" in ros.service("/langservo_sim/test/camera_off")
+    result = ros.result(30)
+    assert result["reason"].startswith("camera lost"), result
+    late = [r for r in ros.topic("/servo/command") if r["t"] > t_off + 0.5 + 0.1 and _moving(r)]
+    assert not late, f"moving commands {late[0]['t'] - t_off:.2f} s after the camera stopped"
+    assert ros.procs["node"].poll() is None
+
+
+def test_killed_node_trips_the_dead_man_within_0_3_s(ros: Ros) -> None:
+    _start(ros)
+    ros.send_task()
+    ros.grasp_steps(3)
+    ros.poll()
+    start = len(ros.rows)
+    ros.wait_for(lambda r: _moving(r) and ros.rows.index(r) >= start, 60, "a moving command")
+    t_kill = time.time()
+    ros.kill("node")
+    time.sleep(2.0)
+    states = [r for r in ros.topic("/joint_states")]
+    changes = [(a["stamp"], b["stamp"]) for a, b in zip(states, states[1:])
+               if max(abs(x - y) for x, y in zip(a["q"][:7], b["q"][:7])) > 1e-7]
+    assert changes, "the arm never moved"
+    last_before, _ = changes[-1]  # the last motion happened after this stamp
+    assert last_before < t_kill + 0.3, f"the arm moved {last_before - t_kill:.2f} s after the node was killed"
+    assert "dead-man" in ros.log("sim")
+
+
+def test_malformed_images_are_logged_zero_the_command_and_do_not_crash(ros: Ros) -> None:
+    _start(ros, ["_image_width:=160", "_image_height:=160"])
+    for bad in (["mono16", "8", "8"], ["rgb8", "32", "24"]):
+        ros.rows.clear()
+        ros._offset = ros.record.stat().st_size
+        ros.send_task()
+        ros.grasp_steps(2)
+        t_bad = time.time()
+        pub = ros.start("bad", [sys.executable, str(PROBE), "badimage", *bad])
+        result = ros.result(30)
+        ros.kill("bad", signal.SIGINT)
+        assert result["reason"].startswith("malformed camera image"), result
+        late = [r for r in ros.topic("/servo/command") if r["t"] > t_bad + 1.0 and _moving(r)]
+        assert not late and pub.returncode is not None
+    log = ros.log("node")
+    assert "malformed camera image" in log and "mono16" in log and "expects 160x160" in log
+    assert ros.procs["node"].poll() is None
+    assert "no task ran" in ros.service("/langservo/cancel")
