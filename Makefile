@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test demo bench clean ros-setup
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -27,6 +27,15 @@ bench: $(STAMP)
 	$(PY) bench/segmentation.py
 	$(PY) bench/control.py
 	$(PY) bench/sim.py
+
+# ROS 1 from Debian 12 (docs/ros.md), made visible to the venv by a .pth file (appended to sys.path, so
+# the venv's own numpy/opencv still come first). Needs root (CI runs as root); `make test` works without it.
+ROS_DEBS := ros-core python3-rospy python3-rostopic python3-rosservice python3-roslaunch python3-rosbag \
+	python3-sensor-msgs python3-geometry-msgs python3-std-msgs python3-std-srvs
+ros-setup: $(STAMP)
+	apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(ROS_DEBS)
+	echo /usr/lib/python3/dist-packages > $$($(PY) -c 'import sysconfig; print(sysconfig.get_path("purelib"))')/langservo_ros_dist.pth
+	$(PY) -c 'import rospy, sensor_msgs.msg, geometry_msgs.msg, std_srvs.srv; print("rospy", rospy.__file__)'
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -14,7 +14,7 @@ import time
 
 import rospy
 from geometry_msgs.msg import TwistStamped
-from sensor_msgs.msg import Image, JointState
+from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import String
 
 TOPICS = {
@@ -23,6 +23,7 @@ TOPICS = {
     "/langservo/progress": String,
     "/langservo_sim/test/ground_truth": String,
     "/joint_states": JointState,
+    "/camera/color/camera_info": CameraInfo,  # one per camera frame the sim publishes
 }
 
 
@@ -31,6 +32,8 @@ def _summary(msg) -> dict:
         t = msg.twist
         return {"stamp": msg.header.stamp.to_sec(),
                 "v": [t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z]}
+    if isinstance(msg, CameraInfo):
+        return {"stamp": msg.header.stamp.to_sec()}
     if isinstance(msg, JointState):
         return {"stamp": msg.header.stamp.to_sec(), "q": list(msg.position)}
     return {"data": msg.data}

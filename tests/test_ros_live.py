@@ -184,12 +184,14 @@ def test_camera_lost_mid_stage_zeroes_commands_and_ends_the_run(ros: Ros) -> Non
     _start(ros)
     ros.send_task()
     ros.grasp_steps(5)
-    t_off = time.time()
     assert "success: True" in ros.service("/langservo_sim/test/camera_off")
     result = ros.result(30)
     assert result["reason"].startswith("camera lost"), result
-    late = [r for r in ros.topic("/servo/command") if r["t"] > t_off + 0.5 + 0.1 and _moving(r)]
-    assert not late, f"moving commands {late[0]['t'] - t_off:.2f} s after the camera stopped"
+    t_last = ros.topic("/camera/color/camera_info")[-1]["t"]  # the last frame's arrival (one info per frame)
+    late = [r for r in ros.topic("/servo/command") if r["t"] > t_last + 0.5 + 0.1 and _moving(r)]
+    assert not late, f"moving commands {late[0]['t'] - t_last:.2f} s after the last camera frame"
+    moving = [r["t"] for r in ros.topic("/servo/command") if _moving(r)]
+    print(f"last frame -> last moving command: {max(moving) - t_last:+.3f} s" if moving else "no motion")
     assert ros.procs["node"].poll() is None
 
 

@@ -1,0 +1,119 @@
+"""Control rate through ROS against the in-process loop: same task, same scene, same machine.
+
+"put the strawberry in the bowl" (pp01, seed 1, top view, oracle masks, 160 px): the servo iterations per
+second of the grasp and place stages (a) in process on SimTaskEnvironment, as fast as the simulator goes
+(it simulates each 0.1 s motion faster than real time), (b) in process paced to the wall clock (each
+0.1 s motion takes 0.1 s, as on an arm), (c) through roscore with `langservo ros sim` + `langservo ros node`
+as separate processes. Reports (c)/(a) and (c)/(b). Needs ROS 1 (`make ros-setup`).
+
+    python bench/ros.py [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from tempfile import TemporaryDirectory
+
+REPO = Path(__file__).resolve().parents[1]
+TASK = "put the strawberry in the bowl"
+
+
+def _rate(stages: list) -> float:
+    its = sum(s["iterations"] for s in stages)
+    secs = sum(s["duration_s"] for s in stages)
+    return its / secs if secs else 0.0
+
+
+class _Paced:
+    """A robot whose motions take their wall-clock duration (as a real arm's do)."""
+
+    def __init__(self, robot) -> None:  # noqa: ANN001
+        self._r = robot
+
+    def __getattr__(self, name: str):  # noqa: ANN204
+        return getattr(self._r, name)
+
+    def command_velocity(self, v, duration: float) -> None:  # noqa: ANN001
+        t0 = time.perf_counter()
+        self._r.command_velocity(v, duration)
+        time.sleep(max(0.0, duration - (time.perf_counter() - t0)))
+
+
+def in_process(paced: bool) -> dict:
+    from langservo.perception import OraclePerception
+    from langservo.pipeline.environment import SimTaskEnvironment
+    from langservo.pipeline.runner import run_task
+    from langservo.sim import SimConfig, SimWorld
+    from langservo.sim.config import SimRobotConfig
+
+    world = SimWorld(SimConfig(image_size=160, seed=1, robot=SimRobotConfig(axes=("vx", "vy", "vz", "wx", "wy", "wz"))))
+    env = SimTaskEnvironment.reset(world, "pp01", 1, view="top")
+    if paced:
+        world.robot = _Paced(world.robot)  # the env's robot property reads world.robot
+    r = run_task(TASK, env, OraclePerception(env.mask)).to_dict()
+    world.close()
+    return {"success": r["success"], "rate_hz": _rate([{"iterations": s["servo"]["iterations"] if s["servo"] else 0,
+                                                         "duration_s": s["duration_s"]} for s in r["stages"]])}
+
+
+def through_ros(timeout: float = 400) -> dict:
+    with TemporaryDirectory() as tmp:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1", ROS_HOME=tmp,
+                   ROS_LOG_DIR=tmp, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+        cli = [sys.executable, "-m", "langservo.cli", "ros"]
+        argv = [["roscore", "-p", str(port)],
+                cli + ["sim", "_task:=pp01", "_seed:=1", "_view:=top", "_test_masks:=true"],
+                cli + ["node", "_perception:=oracle", "_test_oracle:=true", "_masks_topic:=/langservo_sim/test/masks",
+                       "_masks_legend_topic:=/langservo_sim/test/legend",
+                       "_depth_topic:=camera/aligned_depth_to_color/image_raw",
+                       "_view_service:=/langservo_sim/view_place_target"]]
+        procs = []
+        try:
+            for a in argv:
+                procs.append(subprocess.Popen(a, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                              start_new_session=True))
+                time.sleep(3.0)
+            subprocess.run([sys.executable, str(REPO / "tests" / "ros_probe.py"), "task", TASK], env=env, check=True,
+                           timeout=120)
+            out = subprocess.run(["rostopic", "echo", "-n", "1", "/langservo/result"], env=env, capture_output=True,
+                                 text=True, timeout=timeout).stdout
+            import yaml
+
+            result = json.loads(yaml.safe_load(out.split("\n---")[0])["data"])
+        finally:
+            for p in reversed(procs):
+                if p.poll() is None:
+                    os.killpg(p.pid, signal.SIGINT)
+            for p in procs:
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, signal.SIGKILL)
+    return {"success": result["success"], "reason": result["reason"], "rate_hz": _rate(result["stages"])}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    res = {"in_process": in_process(False), "in_process_paced": in_process(True), "ros": through_ros()}
+    ros = res["ros"]["rate_hz"]
+    res["ratio_to_in_process"] = round(ros / res["in_process"]["rate_hz"], 3) if res["in_process"]["rate_hz"] else None
+    res["ratio_to_paced"] = round(ros / res["in_process_paced"]["rate_hz"], 3) if res["in_process_paced"]["rate_hz"] else None
+    print(json.dumps(res, indent=None if args.json else 2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
