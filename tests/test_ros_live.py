@@ -155,10 +155,25 @@ def ros(tmp_path: Path):
         r.close()
 
 
-def _start(ros: Ros, node_args: list[str] = (), sim_args: list[str] = ()) -> None:
+# The fault tests do not need the task to succeed: a small camera keeps the sim near its frame rate on a
+# loaded machine, so that the 0.5 s camera rule is not tripped before the test stops the camera.
+FAULT_SIM = ["_image_size:=96"]
+
+
+def _start(ros: Ros, node_args: list[str] = (), sim_args: list[str] = FAULT_SIM) -> None:
     ros.langservo("sim", "sim", SIM_ARGS + list(sim_args))
     ros.langservo("node", "node", NODE_ARGS + list(node_args))
     ros.wait_for(lambda r: r["topic"] == "/joint_states", 120, "the sim's joint states")
+
+
+def _first_logged(log: str, words: str, after: float) -> float:
+    """Wall time of the first rospy log line after `after` that contains `words` ("[ERROR] [1797.. ]: ...")."""
+    for line in log.splitlines():
+        if words in line and line.startswith("[") and "] [" in line:
+            t = float(line.split("] [", 1)[1].split("]", 1)[0])
+            if t >= after:
+                return t
+    raise AssertionError(f"{words!r} not logged after {after}:\n{log[-2000:]}")
 
 
 def _moving(r: dict) -> bool:
@@ -215,20 +230,25 @@ def test_killed_node_trips_the_dead_man_within_0_3_s(ros: Ros) -> None:
 
 
 def test_malformed_images_are_logged_zero_the_command_and_do_not_crash(ros: Ros) -> None:
-    _start(ros, ["_image_width:=160", "_image_height:=160"])
+    # max_image_age 2 s: this tests the malformed-frame rule; a loaded machine's slow frames must not end the
+    # run on the age rule first (the camera-lost test holds that one at 0.5 s).
+    _start(ros, ["_image_width:=96", "_image_height:=96", "_max_image_age:=2.0"])
+    t_start = time.time()
     for bad in (["mono16", "8", "8"], ["rgb8", "32", "24"]):
         ros.rows.clear()
         ros._offset = ros.record.stat().st_size
         ros.send_task()
         ros.grasp_steps(2)
-        t_bad = time.time()
         pub = ros.start("bad", [sys.executable, str(PROBE), "badimage", *bad])
-        result = ros.result(30)
+        result = ros.result(60)
         ros.kill("bad", signal.SIGINT)
         assert result["reason"].startswith("malformed camera image"), result
-        late = [r for r in ros.topic("/servo/command") if r["t"] > t_bad + 1.0 and _moving(r)]
-        assert not late and pub.returncode is not None
+        t_err = _first_logged(ros.log("node"), "malformed camera image", after=t_start)
+        late = [r for r in ros.topic("/servo/command") if r["t"] > t_err + 0.1 and _moving(r)]
+        assert not late, f"moving commands {late[0]['t'] - t_err:.2f} s after the malformed image was logged"
+        assert pub.returncode is not None
+        t_start = time.time()
     log = ros.log("node")
-    assert "malformed camera image" in log and "mono16" in log and "expects 160x160" in log
+    assert "malformed camera image" in log and "mono16" in log and "expects 96x96" in log
     assert ros.procs["node"].poll() is None
     assert "no task ran" in ros.service("/langservo/cancel")

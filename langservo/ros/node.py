@@ -156,10 +156,13 @@ class ServoNode:
 
     # --- robot calls ----------------------------------------------------------------------------
     def _publish_command(self, v: np.ndarray) -> None:
-        if self.cfg.control_space == "joint":
-            self._cmd_pub.publish(msgs.array_msg(v, "joint_velocity"))
-        else:
-            self._cmd_pub.publish(msgs.twist_msg(v, rospy.Time.now(), self.cfg.command_frame))
+        msg = (msgs.array_msg(v, "joint_velocity") if self.cfg.control_space == "joint"
+               else msgs.twist_msg(v, rospy.Time.now(), self.cfg.command_frame))
+        try:
+            self._cmd_pub.publish(msg)
+        except rospy.ROSException:
+            if not rospy.is_shutdown():  # after shutdown the topic is closed: the robot's dead-man holds it
+                raise
 
     def _gripper(self, close: bool) -> tuple[bool, str]:
         c = self.cfg
