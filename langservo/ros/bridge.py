@@ -239,8 +239,12 @@ class BridgeTaskEnvironment:
         return self.masks.lookup(phrase, self.frame.stamp, self.frame.rgb.shape[:2])
 
     def note_maps(self, maps: dict[str, np.ndarray]) -> None:
-        """The last step's saliency maps by source (the place primitive reads the depths under them)."""
+        """The last step's saliency maps by source (the primitives read the depths under them). The carried
+        object is segmented on the place stage's first frame only, so its map is kept from there."""
+        carried = self.maps.get("carried")
         self.maps = dict(maps)
+        if "carried" not in self.maps and carried is not None:
+            self.maps["carried"] = carried
 
     def grasp(self, pixel: Pixel | None = None) -> PrimitiveOutcome:
         return self._grasp("grasp", pixel, self.config.lift)
@@ -255,6 +259,7 @@ class BridgeTaskEnvironment:
         return PrimitiveOutcome("pull", True, "pull: grasped the handle and pulled back along the approach axis")
 
     def view_place_target(self) -> PrimitiveOutcome:
+        self.maps.pop("carried", None)  # a new view: the next stage segments the carried object afresh
         link = self._robot.link
         if link.view is None:
             self._robot.move(-self._approach() * self.config.lift, self.config.primitive_speed)
@@ -382,6 +387,9 @@ class BridgeTaskEnvironment:
             else np.zeros(0)
         obj = self._depths(held) if held is not None else np.zeros(0)
         g = np.asarray(c.grasp_point, dtype=float)
+        # The target's map counts the carried object's pixels inside the target's outline as target
+        # (occlusion filling): depths within reach of the fingers are the object in the hand, not the target.
+        rim = rim[rim > g[2] + 0.05]
         z_rim = float(np.median(rim)) if rim.size else c.approach_distance
         if obj.size:
             K = self._K(self.frame.rgb.shape)
