@@ -26,9 +26,11 @@ REPO = Path(__file__).resolve().parents[1]
 TASK = "put the strawberry in the bowl"
 
 
-def _rate(stages: list) -> float:
-    its = sum(s["iterations"] for s in stages)
-    secs = sum(s["duration_s"] for s in stages)
+def _rate(steps: dict[str, list[float]]) -> float:
+    """Servo iterations per second: steps over the time from each stage's first to its last step (the
+    primitives, instant in process and timed motions on a robot, are not control steps)."""
+    its = sum(len(t) - 1 for t in steps.values() if len(t) > 1)
+    secs = sum(t[-1] - t[0] for t in steps.values() if len(t) > 1)
     return its / secs if secs else 0.0
 
 
@@ -58,10 +60,11 @@ def in_process(paced: bool) -> dict:
     env = SimTaskEnvironment.reset(world, "pp01", 1, view="top")
     if paced:
         world.robot = _Paced(world.robot)  # the env's robot property reads world.robot
-    r = run_task(TASK, env, OraclePerception(env.mask)).to_dict()
+    steps: dict[str, list[float]] = {}
+    r = run_task(TASK, env, OraclePerception(env.mask),
+                 on_step=lambda e: steps.setdefault(e.stage, []).append(time.perf_counter()))
     world.close()
-    return {"success": r["success"], "rate_hz": _rate([{"iterations": s["servo"]["iterations"] if s["servo"] else 0,
-                                                         "duration_s": s["duration_s"]} for s in r["stages"]])}
+    return {"success": r.success, "rate_hz": _rate(steps)}
 
 
 def through_ros(timeout: float = 400) -> dict:
@@ -78,6 +81,8 @@ def through_ros(timeout: float = 400) -> dict:
                        "_masks_legend_topic:=/langservo_sim/test/legend",
                        "_depth_topic:=camera/aligned_depth_to_color/image_raw",
                        "_view_service:=/langservo_sim/view_place_target"]]
+        record = Path(tmp) / "record.jsonl"
+        argv.append([sys.executable, str(REPO / "tests" / "ros_probe.py"), "record", str(record)])
         procs = []
         try:
             for a in argv:
@@ -91,6 +96,11 @@ def through_ros(timeout: float = 400) -> dict:
             import yaml
 
             result = json.loads(yaml.safe_load(out.split("\n---")[0])["data"])
+            steps: dict[str, list[float]] = {}
+            for line in record.read_text().splitlines():
+                row = json.loads(line)
+                if row["topic"] == "/langservo/progress" and json.loads(row["data"]).get("event") == "step":
+                    steps.setdefault(json.loads(row["data"])["stage"], []).append(row["t"])
         finally:
             for p in reversed(procs):
                 if p.poll() is None:
@@ -100,7 +110,7 @@ def through_ros(timeout: float = 400) -> dict:
                     p.wait(10)
                 except subprocess.TimeoutExpired:
                     os.killpg(p.pid, signal.SIGKILL)
-    return {"success": result["success"], "reason": result["reason"], "rate_hz": _rate(result["stages"])}
+    return {"success": result["success"], "reason": result["reason"], "rate_hz": _rate(steps)}
 
 
 def main() -> int:

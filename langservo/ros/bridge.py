@@ -85,7 +85,7 @@ class LabelMasks:
             self._masks.append((stamp, labels))
             self._cond.notify_all()
 
-    def lookup(self, phrase: str, stamp: float, shape: tuple[int, int], timeout: float = 0.5) -> np.ndarray:
+    def lookup(self, phrase: str, stamp: float, shape: tuple[int, int], timeout: float = 2.0) -> np.ndarray:
         """(H, W) bool mask of `phrase` in the frame stamped `stamp` (all False when it is not known)."""
         end = time.monotonic() + timeout
         with self._cond:

@@ -61,7 +61,7 @@ class SimRobotNode:
         self._info_pub = rospy.Publisher(cfg.camera_info_topic, CameraInfo, queue_size=1)
         self._joint_pub = rospy.Publisher(cfg.joint_states_topic, JointState, queue_size=5)
         self._truth_pub = rospy.Publisher("~test/ground_truth", String, queue_size=1, latch=True)
-        self._mask_pub = rospy.Publisher("~test/masks", Image, queue_size=2) if cfg.test_masks else None
+        self._mask_pub = rospy.Publisher("~test/masks", Image, queue_size=5) if cfg.test_masks else None
         scene = self.env.scene
         self.legend = {p: k for k, p in enumerate(x for x in (scene.grasp_prompt, scene.place_prompt) if x)}
         if cfg.test_masks:
