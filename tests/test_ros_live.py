@@ -221,8 +221,10 @@ def test_killed_node_trips_the_dead_man_within_0_3_s(ros: Ros) -> None:
     ros.kill("node")
     time.sleep(2.0)
     states = [r for r in ros.topic("/joint_states")]
+    # Commanded motion moves a joint 1e-3..1e-2 rad per state; the position motors' settling after a stop is
+    # 1e-6 rad and less (measured), so 1e-4 rad tells motion from settling.
     changes = [(a["stamp"], b["stamp"]) for a, b in zip(states, states[1:])
-               if max(abs(x - y) for x, y in zip(a["q"][:7], b["q"][:7])) > 1e-7]
+               if max(abs(x - y) for x, y in zip(a["q"][:7], b["q"][:7])) > 1e-4]
     assert changes, "the arm never moved"
     last_before, _ = changes[-1]  # the last motion happened after this stamp
     assert last_before < t_kill + 0.3, f"the arm moved {last_before - t_kill:.2f} s after the node was killed"
