@@ -23,6 +23,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "langservo.evaluation.commands",    # eval
     "langservo.weights.commands",       # weights list/fetch/convert
     "langservo.app.commands",           # app (web page; needs the [app] extra)
+    "langservo.ros.commands",           # ros node, ros sim
 )
 
 
