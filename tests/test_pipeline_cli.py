@@ -132,11 +132,11 @@ def test_ctrl_c_during_a_stage_leaves_a_valid_log_marked_interrupted(tmp_path, c
 
     real, calls = video.overlay_frame, []
 
-    def overlay_then_interrupt(ev):
+    def overlay_then_interrupt(ev, *rest):
         calls.append(ev.stage)
         if len(calls) == 4:
             raise KeyboardInterrupt
-        return real(ev)
+        return real(ev, *rest)
 
     monkeypatch.setattr(video, "overlay_frame", overlay_then_interrupt)
     out = tmp_path / "run"
