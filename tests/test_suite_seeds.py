@@ -69,9 +69,13 @@ def test_merge_multi_seed_runs_of_several_modes(tmp_path):
     assert data["modes"]["classical"]["average_success"]["mean"] == pytest.approx(0.25)
     with pytest.raises(ValueError, match="both"):
         merge_seed_runs([tmp_path / "oracle", tmp_path / "oracle"], tmp_path / "out2")
-    _fake_run(seed_dir(tmp_path / "short", 0), "model", {"rg01": [True]})
-    with pytest.raises(ValueError, match="same seeds"):
-        merge_seed_runs([tmp_path / "oracle", tmp_path / "short"], tmp_path / "out3")
+    # a run over fewer seeds gives a column over its own seeds, named in its title
+    _fake_run(seed_dir(tmp_path / "short", 0), "model", {"rg01": [False, True]})
+    paths = merge_seed_runs([tmp_path / "oracle", tmp_path / "short"], tmp_path / "out3")
+    data = json.loads(paths["json"].read_text())
+    assert data["seeds"] == [0, 1] and data["modes"]["model"]["seeds"] == [0]
+    assert data["modes"]["model"]["average_success"]["mean"] == 0.5 and data["modes"]["oracle"]["seeds"] == [0, 1]
+    assert "CLIPU2Net (ours), seeds 0 |" in paths["markdown"].read_text()
 
 
 def test_cli_refuses_bad_seed_lists(capsys):

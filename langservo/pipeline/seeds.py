@@ -65,9 +65,11 @@ def _spread(values: Sequence[float]) -> dict[str, Any]:
     return {"mean": mean, "min": min(values), "max": max(values), "ci95": half}
 
 
-def seeds_summary(per_seed: Mapping[int, Mapping[str, Any]]) -> dict[str, Any]:
-    """The table over seeds from each seed's `report.summarize` output. Every mode must have been run
-    on every seed and on the same targets, so that the means compare like with like."""
+def seeds_summary(per_seed: Mapping[int, Mapping[str, Any]],
+                  require_all: bool = True) -> dict[str, Any]:
+    """The table over seeds from each seed's `report.summarize` output. A mode must have run the same
+    targets on each of its seeds, so that its means compare like with like; with `require_all` it
+    must have run on every seed, else each mode's column is over the seeds it ran (named per mode)."""
     if not per_seed:
         raise ValueError("no seed has any attempts")
     seeds = sorted(per_seed)
@@ -77,16 +79,18 @@ def seeds_summary(per_seed: Mapping[int, Mapping[str, Any]]) -> dict[str, Any]:
         out["per_seed_meta"][str(s)] = per_seed[s].get("meta", {})
     for mode in modes:
         missing = [s for s in seeds if mode not in per_seed[s]["modes"]]
-        if missing:
+        if missing and require_all:
             raise ValueError(f"perception {mode!r} has no attempts for seed(s) {missing}: run them first")
-        data = [per_seed[s]["modes"][mode] for s in seeds]
+        ran = [s for s in seeds if s not in missing]
+        data = [per_seed[s]["modes"][mode] for s in ran]
         targets = [sorted(d["tasks"]) for d in data]
         if any(t != targets[0] for t in targets):
             raise ValueError(f"perception {mode!r} ran other targets on different seeds: rerun with the same --tasks")
         rows = sorted({r for d in data for r in d["row_success"]}, key=int)
         out["modes"][mode] = {
+            "seeds": ran,
             "average_success": _spread([d["average_success"] for d in data]),
-            "per_seed": {str(s): d["average_success"] for s, d in zip(seeds, data)},
+            "per_seed": {str(s): d["average_success"] for s, d in zip(ran, data)},
             "targets_run": len(targets[0]),
             "row_success": {r: _spread([d["row_success"][r] for d in data]) for r in rows},
             "tasks": {tid: _spread([d["tasks"][tid]["score"] for d in data]) for tid in targets[0]},
@@ -102,12 +106,19 @@ def _cell(spread: Mapping[str, Any] | None) -> str:
     return f"{_pct(spread['mean'])} ({_pct(spread['min'])}-{_pct(spread['max'])})"
 
 
+def _mode_head(summary: Mapping[str, Any], mode: str) -> str:
+    """A column's title; it names its seeds when they are not all the table's."""
+    ran = summary["modes"][mode].get("seeds", summary["seeds"])
+    title = MODE_TITLES.get(mode, mode)
+    return title if list(ran) == list(summary["seeds"]) else f"{title}, seeds {', '.join(map(str, ran))}"
+
+
 def markdown_seeds_table(summary: Mapping[str, Any], rows: Sequence[TaskRow] | None = None) -> str:
     """The paper's table layout; each of our cells is the mean over seeds (min-max over seeds)."""
     rows = list(rows or load_tasks())
     modes = list(summary["modes"])
     seeds = ", ".join(str(s) for s in summary["seeds"])
-    head = ["Context", "Targets", "Constraint(s)"] + [MODE_TITLES.get(m, m) for m in modes]
+    head = ["Context", "Targets", "Constraint(s)"] + [_mode_head(summary, m) for m in modes]
     head += ["Paper CLIPU2Net", "Paper classical"]
     lines = [f"Mean over seeds {seeds} (min-max over seeds in brackets).", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -136,7 +147,7 @@ def markdown_seeds_table(summary: Mapping[str, Any], rows: Sequence[TaskRow] | N
 
 def write_seeds_report(run_dirs: Mapping[int, Sequence[Path]], out_dir: Path,
                        planner_row_acc: Mapping[int, float] | None = None,
-                       meta: Mapping[str, Any] | None = None) -> dict[str, Path]:
+                       meta: Mapping[str, Any] | None = None, require_all: bool = True) -> dict[str, Path]:
     """`out_dir/suite.{md,json,png}` over seeds from each seed's run folder(s) (one per mode)."""
     per_seed: dict[int, dict[str, Any]] = {}
     for seed, dirs in run_dirs.items():
@@ -151,7 +162,7 @@ def write_seeds_report(run_dirs: Mapping[int, Sequence[Path]], out_dir: Path,
         log.records = [r for one in logs for r in one.records]
         if log.records:
             per_seed[seed] = summarize(log, planner_row_acc=planner_row_acc)
-    summary = seeds_summary(per_seed)
+    summary = seeds_summary(per_seed, require_all=require_all)
     summary["meta"] = dict(meta or {})
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -171,14 +182,12 @@ def write_seeds_report(run_dirs: Mapping[int, Sequence[Path]], out_dir: Path,
 def merge_seed_runs(run_dirs: Sequence[Path], out_dir: Path,
                     planner_row_acc: Mapping[int, float] | None = None) -> dict[str, Path]:
     """One table over seeds from several multi-seed runs (one per perception mode), each holding
-    the same `seed-<S>/` folders."""
+    `seed-<S>/` folders; a run with fewer seeds gives a column over its own seeds, named in its title."""
     runs = [(Path(d), seed_dirs(Path(d))) for d in run_dirs]
-    first = tuple(runs[0][1])
     for d, found in runs:
         if not found:
             raise ValueError(f"{d} has no {SEED_DIR_PREFIX}<S> folders; merge single-seed runs without them")
-        if tuple(found) != first:
-            raise ValueError(f"{d} holds seeds {list(found)}, another run {list(first)}: merge runs over the same seeds")
-    per_seed = {s: [found[s] for _, found in runs] for s in first}
+    seeds = sorted({s for _, found in runs for s in found})
+    per_seed = {s: [found[s] for _, found in runs if s in found] for s in seeds}
     return write_seeds_report(per_seed, out_dir, planner_row_acc=planner_row_acc,
-                              meta={"runs": [str(d) for d, _ in runs]})
+                              meta={"runs": [str(d) for d, _ in runs]}, require_all=False)
