@@ -135,7 +135,8 @@ def markdown_seeds_table(summary: Mapping[str, Any], rows: Sequence[TaskRow] | N
     for m in modes:
         a = summary["modes"][m]["average_success"]
         ci = "" if a["ci95"] is None else f" ± {100 * a['ci95']:.1f}"
-        avg.append(f"**{100 * a['mean']:.1f}%**{ci} ({_pct(a['min'])}-{_pct(a['max'])})")
+        span = "" if a["min"] == a["max"] else f" ({_pct(a['min'])}-{_pct(a['max'])})"
+        avg.append(f"**{100 * a['mean']:.1f}%**{ci}{span}")
     avg += [_pct(sum(r.paper_row_success_clipu2net for r in rows) / len(rows)),
             _pct(sum(r.paper_row_success_classical for r in rows) / len(rows))]
     lines.append("| " + " | ".join(avg) + " |")
@@ -174,8 +175,9 @@ def write_seeds_report(run_dirs: Mapping[int, Sequence[Path]], out_dir: Path,
     means = {"modes": {m: {"row_success": {r: s["mean"] for r, s in d["row_success"].items()}}
                        for m, d in summary["modes"].items()}}
     spread = {m: {r: (s["min"], s["max"]) for r, s in d["row_success"].items()} for m, d in summary["modes"].items()}
-    png = bar_chart(means, out_dir / "suite.png", spread=spread,
-                    title=f"Robot control success per row, mean over seeds {', '.join(map(str, summary['seeds']))}")
+    same = all(d["seeds"] == summary["seeds"] for d in summary["modes"].values())
+    over = f"seeds {', '.join(map(str, summary['seeds']))}" if same else "each mode's seeds (suite.md names them)"
+    png = bar_chart(means, out_dir / "suite.png", spread=spread, title=f"Robot control success per row, mean over {over}")
     return {"markdown": md, "json": out_dir / "suite.json", "chart": png}
 
 
