@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +51,17 @@ def _row_groups(rows: Sequence[TaskRow]) -> dict[int, list[TaskRow]]:
     return groups
 
 
+def table_rows(rows: Sequence[TaskRow]) -> Iterator[tuple[int, TaskRow, list[str]]]:
+    """Per row of the paper's table: its number, its first target and the leading cells (context,
+    shown once per run of rows with the same context; targets; constraints)."""
+    last_context = None
+    for row_no, group in _row_groups(rows).items():
+        first = group[0]
+        context = first.context if first.context != last_context else ""
+        last_context = first.context
+        yield row_no, first, [context, ", ".join(r.target for r in group), first.paper_row_constraints]
+
+
 def _pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.0f}%"
 
@@ -65,12 +76,7 @@ def markdown_table(summary: Mapping[str, Any], rows: Sequence[TaskRow] | None = 
     head += ["Acc (paper GPT-4o)"] + [MODE_TITLES.get(m, m) for m in modes]
     head += ["Paper CLIPU2Net", "Paper classical"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    last_context = None
-    for row_no, group in _row_groups(rows).items():
-        first = group[0]
-        context = first.context if first.context != last_context else ""
-        last_context = first.context
-        cells = [context, ", ".join(r.target for r in group), first.paper_row_constraints]
+    for row_no, first, cells in table_rows(rows):
         if planner is not None:
             cells.append(_pct(planner.get(str(row_no))))
         cells.append(_pct(first.paper_row_acc))

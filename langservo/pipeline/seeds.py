@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from langservo.pipeline.report import MODE_TITLES, _pct, _row_groups, bar_chart, summarize
+from langservo.pipeline.report import MODE_TITLES, _pct, bar_chart, summarize, table_rows
 from langservo.pipeline.results import AttemptLog, write_json_atomic
 from langservo.suite import TaskRow, load_tasks
 
@@ -122,12 +122,7 @@ def markdown_seeds_table(summary: Mapping[str, Any], rows: Sequence[TaskRow] | N
     head += ["Paper CLIPU2Net", "Paper classical"]
     lines = [f"Mean over seeds {seeds} (min-max over seeds in brackets).", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    last_context = None
-    for row_no, group in _row_groups(rows).items():
-        first = group[0]
-        context = first.context if first.context != last_context else ""
-        last_context = first.context
-        cells = [context, ", ".join(r.target for r in group), first.paper_row_constraints]
+    for row_no, first, cells in table_rows(rows):
         cells += [_cell(summary["modes"][m]["row_success"].get(str(row_no))) for m in modes]
         cells += [_pct(first.paper_row_success_clipu2net), _pct(first.paper_row_success_classical)]
         lines.append("| " + " | ".join(cells) + " |")
