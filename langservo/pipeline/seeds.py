@@ -106,11 +106,14 @@ def _cell(spread: Mapping[str, Any] | None) -> str:
     return f"{_pct(spread['mean'])} ({_pct(spread['min'])}-{_pct(spread['max'])})"
 
 
-def _mode_head(summary: Mapping[str, Any], mode: str) -> str:
-    """A column's title; it names its seeds when they are not all the table's."""
-    ran = summary["modes"][mode].get("seeds", summary["seeds"])
+def _mode_seeds(summary: Mapping[str, Any], mode: str) -> list[int]:
+    return list(summary["modes"][mode].get("seeds", summary["seeds"]))
+
+
+def _mode_head(summary: Mapping[str, Any], mode: str, name_seeds: bool) -> str:
+    """A column's title, naming its seeds when the columns ran on different ones."""
     title = MODE_TITLES.get(mode, mode)
-    return title if list(ran) == list(summary["seeds"]) else f"{title}, seeds {', '.join(map(str, ran))}"
+    return f"{title}, seeds {', '.join(map(str, _mode_seeds(summary, mode)))}" if name_seeds else title
 
 
 def markdown_seeds_table(summary: Mapping[str, Any], rows: Sequence[TaskRow] | None = None) -> str:
@@ -118,9 +121,11 @@ def markdown_seeds_table(summary: Mapping[str, Any], rows: Sequence[TaskRow] | N
     rows = list(rows or load_tasks())
     modes = list(summary["modes"])
     seeds = ", ".join(str(s) for s in summary["seeds"])
-    head = ["Context", "Targets", "Constraint(s)"] + [_mode_head(summary, m) for m in modes]
+    same = all(_mode_seeds(summary, m) == list(summary["seeds"]) for m in modes)
+    head = ["Context", "Targets", "Constraint(s)"] + [_mode_head(summary, m, not same) for m in modes]
     head += ["Paper CLIPU2Net", "Paper classical"]
-    lines = [f"Mean over seeds {seeds} (min-max over seeds in brackets).", "",
+    over = f"seeds {seeds}" if same else "the seeds named in each column's title"
+    lines = [f"Mean over {over} (min-max over seeds in brackets).", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row_no, first, cells in table_rows(rows):
         cells += [_cell(summary["modes"][m]["row_success"].get(str(row_no))) for m in modes]
