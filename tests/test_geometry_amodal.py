@@ -6,8 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from langservo.geometry.amodal import AmodalConfig, amodal_ellipse
-from langservo.pipeline.runner import fill_occluded
+from langservo.geometry.amodal import AmodalConfig, amodal_ellipse, fill_occluded
 
 H = W = 120
 

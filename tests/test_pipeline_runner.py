@@ -11,6 +11,7 @@ import pytest
 from langservo.geometry import ConstraintSpec, saliency_features
 from langservo.pipeline.axes import AxisSubsetRobot, stage_axes
 from langservo.pipeline.environment import PrimitiveOutcome, TaskEnvironment
+from langservo.pipeline.filters import SliverConfig
 from langservo.pipeline.runner import TaskRunConfig, aligned_pixel, run_task
 from langservo.planning import Plan
 
@@ -263,10 +264,10 @@ def test_a_sliver_of_the_target_counts_as_lost():
 
     ok, offset = final_offset(FAST)
     assert ok and offset < 2.0  # servoed on the prediction over the sliver frames
-    ok, offset = final_offset(dataclasses.replace(FAST, min_area_ratio=None))
+    ok, offset = final_offset(dataclasses.replace(FAST, sliver=None))
     assert offset > 3.0  # chased the sliver's centroid
     with pytest.raises(ValueError, match="min_area_ratio"):
-        TaskRunConfig(min_area_ratio=1.0)
+        SliverConfig(min_area_ratio=1.0)
 
 
 def test_grasp_slip_is_a_failure():

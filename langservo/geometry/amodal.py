@@ -24,9 +24,9 @@ from langservo.geometry.gating import pixels_near
 
 @dataclass(frozen=True)
 class AmodalConfig:
-    """The defaults let a segmenter's ragged rim through (0.97 / 0.06 rejected most real fits and lost
-    the gain in the suite); they also pass an ellipse through a rectangle (corners ~94 % covered, ~11 %
-    of the ellipse on background), whose hidden part then counts as a rounded rectangle's.
+    """The defaults are loose enough to let a segmenter's ragged rim through; they also pass an ellipse
+    through a rectangle (corners ~94 % covered, ~11 % of the ellipse on background), whose hidden part
+    then counts as a rounded rectangle's.
 
     min_points: boundary points (px) the fit needs; edge_px: outline points this close to the occluder
     or the image border are occlusion edges, not object boundary; max_unexplained: largest share of the
@@ -88,3 +88,31 @@ def amodal_ellipse(visible: np.ndarray, occluder: np.ndarray, config: AmodalConf
     if int((inside & ~visible & ~occluder).sum()) > config.max_unexplained * n_inside:
         return None
     return inside
+
+
+def fill_occluded(target: np.ndarray, occluder: np.ndarray, threshold: float = 0.5,
+                  amodal: AmodalConfig | None = None) -> np.ndarray:
+    """The target's saliency with the occluder's pixels inside the target's convex hull set to 1, and,
+    with `amodal`, inside the ellipse through the target's visible outline (`amodal_ellipse`).
+
+    A carried object in front of the target hides its middle once they are aligned: the visible rest is
+    a ring or a few slivers whose centroid jumps from frame to frame. Counting the hidden part inside
+    the target's outline as target gives the centroid of the whole outline (amodal completion by the
+    convex hull); when only the far rim shows, the ellipse through it restores the hidden near half.
+    `target`: (H, W) float in [0, 1]; `occluder`: (H, W) bool. Returns a new float32 map (`target`
+    itself when nothing is visible or nothing occludes).
+    """
+    visible = target >= threshold
+    if not visible.any() or not occluder.any():
+        return target
+    points = cv2.findNonZero(visible.astype(np.uint8))
+    hull = cv2.convexHull(points)
+    inside = np.zeros(target.shape, np.uint8)
+    cv2.fillConvexPoly(inside, hull, 1)
+    out = np.array(target, dtype=np.float32, copy=True)
+    out[(inside > 0) & occluder] = 1.0
+    if amodal is not None:
+        ellipse = amodal_ellipse(visible, occluder, amodal)
+        if ellipse is not None:
+            out[ellipse & occluder] = 1.0
+    return out

@@ -11,6 +11,7 @@ from langservo.geometry.constraints import StackedError, constraint_errors
 from langservo.geometry.features import SaliencyFeatures
 from langservo.geometry.homogeneous import GeometryError, project_onto_line
 from langservo.geometry.spec import ConstraintSpec
+from langservo.pixels import REFERENCE_WIDTH
 
 # RGB colours per feature source.
 SOURCE_COLORS: dict[str, tuple[int, int, int]] = {
@@ -136,7 +137,7 @@ def draw_constraints(
         (H, W, 3) uint8 RGB, a new array.
     """
     img = _as_rgb_uint8(image)
-    scale = max(1, round(min(img.shape[:2]) / 336))
+    scale = max(1, round(min(img.shape[:2]) / REFERENCE_WIDTH))
     for name, mask in (masks or {}).items():
         _tint(img, mask, SOURCE_COLORS.get(name, (255, 255, 255)))
     for name, f in features.items():

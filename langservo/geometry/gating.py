@@ -11,10 +11,13 @@ mass and whatever lies within ``gate_px`` of it, so an object split in two by an
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from langservo.pixels import REFERENCE_WIDTH, at_width
 
 
 @dataclass(frozen=True)
@@ -24,7 +27,7 @@ class GateConfig:
     width (px) that gate_px is given at; it scales with the image width."""
 
     gate_px: float = 16.0
-    reference_width: int = 336
+    reference_width: int = REFERENCE_WIDTH
 
     def __post_init__(self) -> None:
         if not self.gate_px > 0 or self.reference_width < 1:
@@ -32,7 +35,7 @@ class GateConfig:
                              f"{self.reference_width}")
 
     def radius(self, width: int) -> int:
-        return max(1, int(round(self.gate_px * width / self.reference_width)))
+        return max(1, int(round(at_width(self.gate_px, width, self.reference_width))))
 
 
 def pixels_near(mask: np.ndarray, radius: int) -> np.ndarray:
@@ -42,6 +45,15 @@ def pixels_near(mask: np.ndarray, radius: int) -> np.ndarray:
     (gating, occluder contact, occluder edges)."""
     k = 2 * radius + 1
     return cv2.dilate((mask != 0).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
+
+
+def touching(region: np.ndarray, occluders: Sequence[np.ndarray], gap_px: int) -> bool:
+    """Does the (H, W) bool `region` come within `gap_px` px of any of the (H, W) bool `occluders`?
+    (A target touching what stands in front of it may be hidden behind it, not gone.)"""
+    if not occluders:
+        return False
+    front = np.logical_or.reduce(list(occluders))
+    return bool((pixels_near(front, gap_px) & region).any())
 
 
 def gate_region(S: np.ndarray, threshold: float, previous: np.ndarray | None,

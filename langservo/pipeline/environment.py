@@ -46,12 +46,12 @@ class TaskEnvironment(Protocol):
     servo stage aligned things (None: the gripper's heuristic point (W/2, 4H/5)); a primitive turns
     that image alignment into a 3-D motion.
 
-    Optional: `self_mask() -> (H, W) bool` of the robot's own gripper/hand pixels in the last image
-    (static in an eye-in-hand view; a real arm can use a calibration image). The runner then counts
-    target pixels hidden behind the fingers inside the target's outline as target (see
-    `runner.fill_occluded`).
+    Optional (`SelfMasking`): `self_mask() -> (H, W) bool` of the robot's own gripper/hand pixels in the
+    last image (static in an eye-in-hand view; a real arm can use a calibration image). The runner then
+    counts target pixels hidden behind the fingers inside the target's outline as target (see
+    `geometry.amodal.fill_occluded`).
 
-    Optional: `image_up() -> (u, v) | None`, the world's up direction projected into the current camera
+    Optional (`KnowsImageUp`): `image_up() -> (u, v) | None`, the world's up direction projected into the current camera
     image (u right, v down; its length is the sine of the optical axis' angle from the vertical), from the
     arm's joint angles and the camera's mounting rotation. Model perception then turns each frame the right
     way up by quarter turns before segmenting it (`langservo.perception.upright`).
@@ -96,6 +96,24 @@ class TaskEnvironment(Protocol):
 
     def describe(self) -> dict[str, Any]:
         """JSON-ready facts about the episode (start view, start pose) for logs."""
+        ...
+
+
+@runtime_checkable
+class SelfMasking(Protocol):
+    """An environment that knows its robot's own pixels (optional beside `TaskEnvironment`)."""
+
+    def self_mask(self) -> np.ndarray:
+        """(H, W) bool pixels of the gripper/hand in the last image (static in an eye-in-hand view)."""
+        ...
+
+
+@runtime_checkable
+class KnowsImageUp(Protocol):
+    """An environment that knows the world's up direction in its camera image (optional)."""
+
+    def image_up(self) -> tuple[float, float] | None:
+        """The world's up projected into the current image (u right, v down), from the arm's kinematics."""
         ...
 
 
