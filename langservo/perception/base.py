@@ -34,14 +34,17 @@ class Perception(Protocol):
         ...
 
 
-def check_prompts(prompts: Sequence[str]) -> list[str]:
-    """Refuse an empty prompt list or blank prompts with a message that says what to pass."""
+def check_prompts(prompts: str | Sequence[str]) -> list[str]:
+    """The prompts as a list (a single string counts as one), as given; an empty list, a prompt that is
+    not a string or a blank one is refused with a message that says what to pass."""
     if isinstance(prompts, str):
         prompts = [prompts]
     prompts = list(prompts)
     if not prompts:
-        raise ValueError("no prompts given: pass at least one referring phrase, e.g. 'the lemon'")
-    for p in prompts:
-        if not isinstance(p, str) or not p.strip():
-            raise ValueError(f"empty or blank prompt {p!r}: every prompt must name something, e.g. 'the lemon'")
+        raise ValueError("no prompts given: pass at least one referring phrase, e.g. ['the lemon']")
+    for i, p in enumerate(prompts):
+        if not isinstance(p, str):
+            raise TypeError(f"prompt {i} is {type(p).__name__}, not a string: pass phrases such as 'the lemon'")
+        if not p.strip():
+            raise ValueError(f"prompt {i} is empty or whitespace: every prompt must name something, e.g. 'the lemon'")
     return prompts

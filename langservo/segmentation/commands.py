@@ -156,11 +156,13 @@ def run_segment(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
-    from .predictor import SegmentationPredictor, check_prompts, load_rgb
+    from langservo.perception.base import check_prompts
+
+    from .predictor import SegmentationPredictor, load_rgb
     from .raw import save_raw_outputs
 
     try:
-        prompts = check_prompts(args.prompt)
+        prompts = [p.strip() for p in check_prompts(args.prompt)]  # as the predictor reads them
         rgb = load_rgb(args.image)
         model = segment_model(args)
         precision = "fp32" if args.raw_out and args.precision == "auto" else args.precision

@@ -11,6 +11,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from langservo.perception.base import check_prompts
+
 from .model import CLIPU2Net, CLIPU2NetOutput
 
 ImageInput = Union[str, os.PathLike, "PIL.Image.Image", np.ndarray]  # noqa: F821
@@ -48,21 +50,9 @@ def load_rgb(image: ImageInput) -> np.ndarray:
     return np.ascontiguousarray(arr[:, :, :3])
 
 
-def check_prompts(prompts: str | Sequence[str]) -> list[str]:
-    """Validate prompts (a single string counts as one) -> list of stripped prompts."""
-    if isinstance(prompts, str):
-        prompts = [prompts]
-    prompts = list(prompts)
-    if not prompts:
-        raise ValueError("no prompts given: pass at least one referring expression, e.g. ['the lemon']")
-    out = []
-    for i, p in enumerate(prompts):
-        if not isinstance(p, str):
-            raise TypeError(f"prompt {i} is {type(p).__name__}, not a string")
-        if not p.strip():
-            raise ValueError(f"prompt {i} is empty or whitespace: give a referring expression such as 'the lemon'")
-        out.append(p.strip())
-    return out
+def _stripped(prompts: str | Sequence[str]) -> list[str]:
+    """Checked prompts (`check_prompts`), each stripped: the tokenizer's input and the text cache's key."""
+    return [p.strip() for p in check_prompts(prompts)]
 
 
 class SegmentationPredictor:
@@ -125,14 +115,14 @@ class SegmentationPredictor:
     @torch.inference_mode()
     def predict(self, image: ImageInput, prompts: str | Sequence[str]) -> np.ndarray:
         """Saliency maps S_fuse for each prompt: float32 (K, H, W) in [0, 1] at the input image size."""
-        prompts = check_prompts(prompts)
+        prompts = _stripped(prompts)
         rgb = load_rgb(image)
         return self.postprocess(self.logits(rgb, prompts).fuse, rgb.shape[:2])
 
     @torch.inference_mode()
     def logits(self, image: ImageInput, prompts: str | Sequence[str]) -> CLIPU2NetOutput:
         """All five maps before the sigmoid at the model's input size S: logits (K, 5, S, S)."""
-        prompts = check_prompts(prompts)
+        prompts = _stripped(prompts)
         text = self.text_embeddings(prompts)
         with self._autocast():
             visual = self.model.encode_image(self.preprocess(load_rgb(image)))
