@@ -21,13 +21,14 @@ import time
 import numpy as np
 
 from langservo.sim import SimConfig, SimWorld
+from langservo.sim.tasks import reset_task
 
 
 def run_size(size: int, iters: int, dt: float, seed: int) -> dict[str, float]:
     world = SimWorld(SimConfig(image_size=size, seed=seed))
     try:
         rng = np.random.default_rng(seed)
-        scene = world.reset_task("rg01", rng, view="top", distractors=2)
+        scene = reset_task(world, "rg01", rng, view="top", distractors=2)
         robot = world.robot
         parts = {"command": 0.0, "render": 0.0, "mask": 0.0}
         cpu_parts = dict(parts)

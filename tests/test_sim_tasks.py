@@ -11,8 +11,9 @@ from scipy.spatial.transform import Rotation
 
 from langservo.robot import Robot
 from langservo.sim import SimConfig, SimRobotConfig, SimWorld, panda, primitives
-from langservo.sim.robot import Pose
+from langservo.sim.pose import Pose
 from langservo.sim.scripted import align_carried, align_gripper
+from langservo.sim.tasks import reset_task
 from langservo.suite import load_tasks
 
 
@@ -24,7 +25,7 @@ def test_every_task_builds_with_its_target_in_view():
     with make_world(64) as world:
         rng = np.random.default_rng(0)
         for row in load_tasks():
-            scene = world.reset_task(row.id, rng, distractors=0)
+            scene = reset_task(world, row.id, rng, distractors=0)
             obs = world.observe()
             mask = scene.mask(scene.grasp_prompt, obs)
             assert scene.start_view_ok and mask.sum() >= 6, f"{row.id}: {scene.grasp_prompt!r} not in view"
@@ -35,29 +36,29 @@ def test_every_task_builds_with_its_target_in_view():
 def test_task_views_and_bad_view():
     with make_world(64) as world:
         rng = np.random.default_rng(1)
-        assert world.reset_task("rg12", rng, view="front").view == "front"
-        assert world.reset_task("rg12", rng, view="top").view == "top"
+        assert reset_task(world, "rg12", rng, view="front").view == "front"
+        assert reset_task(world, "rg12", rng, view="top").view == "top"
         with pytest.raises(ValueError, match="view"):
-            world.reset_task("rg12", rng, view="sideways")
+            reset_task(world, "rg12", rng, view="sideways")
         with pytest.raises(KeyError, match="unknown task id"):
-            world.reset_task("xx99", rng)
+            reset_task(world, "xx99", rng)
 
 
 def test_distractors_can_be_drawn_from_chosen_objects():
     with make_world(64) as world:
         for seed in range(3):
-            scene = world.reset_task("rg25", np.random.default_rng(seed), distractors=2,
+            scene = reset_task(world, "rg25", np.random.default_rng(seed), distractors=2,
                                      distractor_names=["spoon", "butter knife", "apple"])
             names = {o.spec.name for o in scene.distractors}
             assert len(names) == 2 and names <= {"spoon", "butter knife", "apple"}
         # An allowed object sharing a phrase with the scene (the fork itself) is still left out.
-        scene = world.reset_task("rg25", np.random.default_rng(0), distractors=2, distractor_names=["fork", "spoon"])
+        scene = reset_task(world, "rg25", np.random.default_rng(0), distractors=2, distractor_names=["fork", "spoon"])
         assert [o.spec.name for o in scene.distractors] == ["spoon"]
 
 
 def test_table_colour_can_be_changed_and_restored():
     with make_world(32) as world:
-        world.reset_task("rg01", np.random.default_rng(0), view="top", distractors=0)
+        reset_task(world, "rg01", np.random.default_rng(0), view="top", distractors=0)
         default = world.observe().rgb.copy()
         world.set_table_color([0.2, 0.4, 0.9])
         painted = world.observe().rgb
@@ -72,7 +73,7 @@ def test_table_colour_can_be_changed_and_restored():
 
 def test_robot_protocol_cartesian_integrates_executed_motion():
     with make_world(64) as world:
-        world.reset_task("rg01", np.random.default_rng(2), view="top", distractors=0)
+        reset_task(world, "rg01", np.random.default_rng(2), view="top", distractors=0)
         robot = world.robot
         assert isinstance(robot, Robot)
         assert robot.control_space == "cartesian" and robot.axis_names == ("vx", "vy", "vz", "wz")
@@ -102,14 +103,14 @@ def test_robot_joint_mode():
 
 def test_reach_and_grasp_success_and_failure():
     with make_world(96) as world:
-        scene = world.reset_task("rg01", np.random.default_rng(0), view="top", distractors=0)
+        scene = reset_task(world, "rg01", np.random.default_rng(0), view="top", distractors=0)
         assert not scene.success()
         align_gripper(world, scene.grasp_object)
         assert scene.grasp().ok
         ok, reason = scene.check()
         assert ok, reason
         # failure: close on the empty table far from the apple
-        scene = world.reset_task("rg01", np.random.default_rng(0), view="top", distractors=0)
+        scene = reset_task(world, "rg01", np.random.default_rng(0), view="top", distractors=0)
         world.robot.solve_ik(Pose(world.robot.hand_pose().R, np.array([0.45, 0.3, 0.25])))
         scene.grasp(pixel=(48.0, 76.8))
         ok, reason = scene.check()
@@ -120,7 +121,7 @@ def test_reach_and_grasp_success_and_failure():
 def test_a_named_part_must_be_what_is_held(tid):
     # "grasp the handle of the claw hammer" is not done by lifting the hammer by its head.
     with make_world(96) as world:
-        scene = world.reset_task(tid, np.random.default_rng(0), view="top", distractors=0)
+        scene = reset_task(world, tid, np.random.default_rng(0), view="top", distractors=0)
         handle = scene.target_part
         assert handle is not None and "handle" in handle.name
         head = next(p for p in scene.target.spec.parts if p.name != handle.name)
@@ -129,7 +130,7 @@ def test_a_named_part_must_be_what_is_held(tid):
         assert world.robot.holding() == (scene.target.body, scene.target.link_index(head))
         ok, reason = scene.check()
         assert not ok and f"held by the {head.name}, not the {handle.name}" in reason, reason
-        scene = world.reset_task(tid, np.random.default_rng(0), view="top", distractors=0)
+        scene = reset_task(world, tid, np.random.default_rng(0), view="top", distractors=0)
         align_gripper(world, scene.target, handle.name, across_long_axis=True)
         assert scene.grasp().ok
         ok, reason = scene.check()
@@ -138,7 +139,7 @@ def test_a_named_part_must_be_what_is_held(tid):
 
 def test_pick_and_place_success_and_failure():
     with make_world(96) as world:
-        scene = world.reset_task("pp02", np.random.default_rng(0), view="top", distractors=0)
+        scene = reset_task(world, "pp02", np.random.default_rng(0), view="top", distractors=0)
         align_gripper(world, scene.carried)
         assert scene.grasp().ok and scene.stage == "place"
         assert scene.view_place_target(np.random.default_rng(0))
@@ -147,7 +148,7 @@ def test_pick_and_place_success_and_failure():
         ok, reason = scene.check()
         assert ok, reason
         # failure: let go over the bare table
-        scene = world.reset_task("pp02", np.random.default_rng(0), view="top", distractors=0)
+        scene = reset_task(world, "pp02", np.random.default_rng(0), view="top", distractors=0)
         align_gripper(world, scene.carried)
         scene.grasp()
         hand = world.robot.hand_pose()
@@ -171,7 +172,7 @@ def test_place_view_sees_the_container_past_the_object_in_the_hand():
     with make_world(96) as world:
         for seed in range(8):
             rng = np.random.default_rng(500 + seed)
-            scene = world.reset_task("pp07", rng)
+            scene = reset_task(world, "pp07", rng)
             align_gripper(world, scene.carried)
             if not scene.grasp().ok:
                 continue
@@ -189,7 +190,7 @@ def test_teleporting_the_arm_keeps_the_grip_on_the_held_object():
     # sank them into it and the contact solver pushed the object out along the fingers: a lemon slid
     # 3 cm after a place-stage viewing pose and stayed behind when the hand went down to place it.
     with make_world(96) as world:
-        scene = world.reset_task("pp02", np.random.default_rng(3), distractors=0)
+        scene = reset_task(world, "pp02", np.random.default_rng(3), distractors=0)
         align_gripper(world, scene.carried)
         assert scene.grasp().ok
         robot = world.robot
@@ -207,7 +208,7 @@ def test_teleporting_the_arm_keeps_the_grip_on_the_held_object():
 
 def test_pull_open_drawer_success_and_failure():
     with make_world(96) as world:
-        scene = world.reset_task("po03", np.random.default_rng(1), distractors=0)
+        scene = reset_task(world, "po03", np.random.default_rng(1), distractors=0)
         ok, reason = scene.check()
         assert not ok and "opened" in reason
         align_gripper(world, scene.target, scene.target_part.name, across_long_axis=True)
@@ -216,7 +217,7 @@ def test_pull_open_drawer_success_and_failure():
         assert ok, reason
         assert r.ok and "it opened" in r.reason and " cm" in r.reason
         # failure: a door's handle held for the drawer (the model took one for the other on rolled views)
-        scene = world.reset_task("po03", np.random.default_rng(1), distractors=0)
+        scene = reset_task(world, "po03", np.random.default_rng(1), distractors=0)
         door_handle = next(p.name for p in scene.target.spec.parts if "right" in p.name and "handle" in p.name)
         align_gripper(world, scene.target, door_handle, across_long_axis=True)
         r = scene.pull()
@@ -230,7 +231,7 @@ def test_pull_opens_a_door_past_the_wrists_limit(seed):
     into its limit after ~24 deg (25-27% of the range); with the handle turning in the pinch the
     door opens past the 60% the check asks."""
     with make_world(96) as world:
-        scene = world.reset_task("po02", np.random.default_rng(seed), distractors=0)
+        scene = reset_task(world, "po02", np.random.default_rng(seed), distractors=0)
         align_gripper(world, scene.target, scene.target_part.name, across_long_axis=True)
         r = scene.pull()
         ok, reason = scene.check()
@@ -240,7 +241,7 @@ def test_pull_opens_a_door_past_the_wrists_limit(seed):
 
 def test_pivot_grasp_holds_the_handle_at_the_gripper_point():
     with make_world(64) as world:
-        scene = world.reset_task("po02", np.random.default_rng(1), distractors=0)
+        scene = reset_task(world, "po02", np.random.default_rng(1), distractors=0)
         robot = world.robot
         assert not robot.pivot_grasp()  # nothing held
         align_gripper(world, scene.target, scene.target_part.name, across_long_axis=True)
@@ -262,7 +263,7 @@ def test_pour_check_true_over_plate_false_over_table():
     """The pour check: bottle turned over above the plate vs above the bare table (scripted)."""
     for over_plate in (True, False):
         with make_world(64) as world:
-            scene = world.reset_task("gp01", np.random.default_rng(0), distractors=0)
+            scene = reset_task(world, "gp01", np.random.default_rng(0), distractors=0)
             bottle, plate = scene.carried, scene.target
             pos, _ = pb.getBasePositionAndOrientation(plate.body, physicsClientId=world.client)
             x, y = (pos[0], pos[1]) if over_plate else (pos[0], pos[1] + (0.3 if pos[1] < 0 else -0.3))
@@ -290,7 +291,7 @@ def test_pour_check_true_over_plate_false_over_table():
 
 def test_unknown_prompt_errors_are_clear():
     with make_world(64) as world:
-        world.reset_task("rg02", np.random.default_rng(0), distractors=0)
+        reset_task(world, "rg02", np.random.default_rng(0), distractors=0)
         obs = world.observe()
         with pytest.raises(KeyError, match="unknown phrase"):
             world.mask_for("the purple elephant", obs)
@@ -302,7 +303,7 @@ def test_sideways_grasp_of_a_round_object_reaches_past_its_face(azimuth_deg):
     # nearer than its round face: a grasp that stopped 3.5 cm past that corner closed in front
     # of the bottle.
     with make_world(96) as world:
-        scene = world.reset_task("rg18", np.random.default_rng(0), view="front", distractors=0)
+        scene = reset_task(world, "rg18", np.random.default_rng(0), view="front", distractors=0)
         robot = world.robot
         hand = robot.hand_pose()
         z = hand.R[:, 2] * np.array([1.0, 1.0, 0.0])
@@ -324,7 +325,7 @@ def test_sideways_grasp_of_a_round_object_reaches_past_its_face(azimuth_deg):
 
 def test_a_missed_grasp_is_reported_before_lifting():
     with make_world(96) as world:
-        scene = world.reset_task("rg01", np.random.default_rng(0), view="top", distractors=0)
+        scene = reset_task(world, "rg01", np.random.default_rng(0), view="top", distractors=0)
         robot = world.robot
         apple = np.array(pb.getBasePositionAndOrientation(scene.target.body, physicsClientId=world.client)[0])
         align_gripper(world, scene.target)

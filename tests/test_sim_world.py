@@ -7,6 +7,7 @@ import pytest
 
 from langservo.sim import SimConfig, SimWorld, catalogue
 from langservo.sim.camera import project
+from langservo.sim.random_scenes import reset_random_scene
 from langservo.sim.views import look_at_object
 
 
@@ -90,7 +91,7 @@ def test_part_masks_are_subsets_of_object(world):
 
 def test_random_scene(world):
     rng = np.random.default_rng(3)
-    objs = world.reset_random_scene(rng, n_objects=(2, 3), closet_prob=0.0)
+    objs = reset_random_scene(world, rng, n_objects=(2, 3), closet_prob=0.0)
     assert 1 <= len(objs) <= 3 and all(o.name != "closet" for o in objs)
     obs = world.observe()
     refs = world.referents(obs)
@@ -112,7 +113,7 @@ def test_catalogue_covers_task_table():
 
 def test_random_scene_with_closet_parts(world):
     rng = np.random.default_rng(4)
-    objs = world.reset_random_scene(rng, n_objects=(1, 1), closet_prob=1.0)
+    objs = reset_random_scene(world, rng, n_objects=(1, 1), closet_prob=1.0)
     assert objs[0].name == "closet" and len(objs) <= 2
     seen = {r.name for r in world.referents(world.observe())}
     assert "closet" in seen or seen & {p.name for p in objs[0].spec.parts}

@@ -148,9 +148,11 @@ def shard_name(k: int) -> str:
 
 
 def _reset_task(world: Any, task: str, rng: np.random.Generator, cfg: DatagenConfig) -> Any:
-    """``world.reset_task`` with the config's distractors (the defaults are ``reset_task``'s own, so older
+    """``reset_task`` with the config's distractors (the defaults are ``reset_task``'s own, so older
     datasets re-render the same scenes)."""
-    return world.reset_task(task, rng, distractors=cfg.task_distractors, distractor_names=cfg.objects)
+    from langservo.sim.tasks import reset_task
+
+    return reset_task(world, task, rng, distractors=cfg.task_distractors, distractor_names=cfg.objects)
 
 
 def render_scene(world: Any, scene: int, cfg: DatagenConfig, vocabulary: Sequence[str],
@@ -160,9 +162,9 @@ def render_scene(world: Any, scene: int, cfg: DatagenConfig, vocabulary: Sequenc
 
     A share ``cfg.held_fraction`` of scenes shows a place stage (``held_task_ids``: object-object rows; see
     ``_hold_and_view``); a share ``cfg.task_fraction`` of the rest is laid out like a suite task
-    (``world.reset_task``: its target, container and distractors, top-down or frontal start pose), so that
-    the closet, drawer and the suite's viewpoints are covered; the rest are random scenes
-    (``world.reset_random_scene``)."""
+    (``langservo.sim.tasks.reset_task``: its target, container and distractors, top-down or frontal start
+    pose), so that the closet, drawer and the suite's viewpoints are covered; the rest are random scenes
+    (``langservo.sim.random_scenes.reset_random_scene``)."""
     rng = np.random.default_rng([cfg.seed, scene])
     task = None
     held = False
@@ -177,7 +179,9 @@ def render_scene(world: Any, scene: int, cfg: DatagenConfig, vocabulary: Sequenc
         if cfg.approach_fraction > 0 and rng.random() < cfg.approach_fraction:
             approach = _approach_view(world, layout, rng)
     else:
-        world.reset_random_scene(rng, n_objects=cfg.n_objects, names=cfg.objects)
+        from langservo.sim.random_scenes import reset_random_scene
+
+        reset_random_scene(world, rng, n_objects=cfg.n_objects, names=cfg.objects)
     table: list[float] | None = None
     if cfg.table_color_fraction > 0:  # drawn only when asked for: datasets made without it keep their scenes
         if rng.random() < cfg.table_color_fraction:
@@ -218,7 +222,7 @@ def _hold_and_view(world: Any, scene: Any, rng: np.random.Generator) -> bool:
     does. The model must find the container next to, behind and around the object in the hand there, a
     view the grasp-stage scenes never show. Returns whether the object is held (a failed scripted grasp
     leaves an ordinary task scene)."""
-    from langservo.sim.robot import Pose
+    from langservo.sim.pose import Pose
     from langservo.sim.scripted import align_gripper
 
     align_gripper(world, scene.carried)
@@ -248,7 +252,7 @@ def _approach_view(world: Any, scene: Any, rng: np.random.Generator) -> float:
     import pybullet as pb
     from scipy.spatial.transform import Rotation, Slerp
 
-    from langservo.sim.robot import Pose
+    from langservo.sim.pose import Pose
     from langservo.sim.scripted import align_gripper
 
     robot = world.robot

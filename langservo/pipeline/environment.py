@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from langservo.outcome import PrimitiveOutcome
+from langservo.pixels import REFERENCE_WIDTH
 from langservo.robot import Robot
 
 if TYPE_CHECKING:
@@ -24,18 +26,6 @@ if TYPE_CHECKING:
     from langservo.sim.tasks import TaskScene
 
 Pixel = tuple[float, float]
-
-
-@dataclass(frozen=True)
-class PrimitiveOutcome:
-    """Result of one finishing primitive: did it do its motion, and why not."""
-
-    name: str
-    ok: bool
-    reason: str
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "ok": self.ok, "reason": self.reason}
 
 
 @runtime_checkable
@@ -131,9 +121,10 @@ class SimTaskEnvironment:
     def reset(cls, world: "SimWorld", task_id: str, seed: int | np.random.Generator,
               view: str | None = None, distractors: int | tuple[int, int] = (0, 2)) -> "SimTaskEnvironment":
         """Build the scene of suite row `task_id` in `world` with a random start pose from `seed`."""
+        from langservo.sim.tasks import reset_task  # the sim (pybullet) loads on first use, not with this module
+
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        scene = world.reset_task(task_id, rng, view=view, distractors=distractors)  # type: ignore[arg-type]
-        return cls(world, scene, rng)
+        return cls(world, reset_task(world, task_id, rng, view=view, distractors=distractors), rng)
 
     # --- TaskEnvironment ------------------------------------------------------------------------
     @property
@@ -145,12 +136,10 @@ class SimTaskEnvironment:
         return self._obs.rgb
 
     def grasp(self, pixel: Pixel | None = None) -> PrimitiveOutcome:
-        r = self.scene.grasp(pixel)
-        return PrimitiveOutcome("grasp", bool(r.ok), r.reason)
+        return self.scene.grasp(pixel)
 
     def pull(self, pixel: Pixel | None = None) -> PrimitiveOutcome:
-        r = self.scene.pull(pixel)
-        return PrimitiveOutcome("pull", bool(r.ok), r.reason)
+        return self.scene.pull(pixel)
 
     def view_place_target(self) -> PrimitiveOutcome:
         ok = self.scene.view_place_target(self.rng)
@@ -159,12 +148,10 @@ class SimTaskEnvironment:
                                 else "no viewing pose that sees the place target")
 
     def place(self, pixel: Pixel | None = None) -> PrimitiveOutcome:
-        r = self.scene.place(pixel)
-        return PrimitiveOutcome("place", bool(r.ok), r.reason)
+        return self.scene.place(pixel)
 
     def pour(self, pixel: Pixel | None = None) -> PrimitiveOutcome:
-        r = self.scene.pour(pixel)
-        return PrimitiveOutcome("pour", bool(r.ok), r.reason)
+        return self.scene.pour(pixel)
 
     def holding(self) -> bool:
         return self.world.robot.holding() is not None
@@ -207,7 +194,7 @@ class SimTaskEnvironment:
         return self.world.mask_for(phrase, self._obs)
 
 
-def make_sim_world(image_size: int = 336, seed: int = 0, config: "SimConfig | None" = None) -> "SimWorld":
+def make_sim_world(image_size: int = REFERENCE_WIDTH, seed: int = 0, config: "SimConfig | None" = None) -> "SimWorld":
     """A `SimWorld` with the camera at `image_size` px (pybullet imported here, not at module import)."""
     from langservo.sim import SimConfig, SimWorld
 

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from langservo.pipeline.environment import PrimitiveOutcome
+from langservo.outcome import PrimitiveOutcome
 from langservo.ros.config import NodeConfig
 from langservo.ros.safety import CommandChannel, Frame, FrameBuffer, RunFault
 

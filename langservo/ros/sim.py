@@ -166,7 +166,7 @@ class SimRobotNode:
         if self.cfg.control_space == "joint":
             self.robot.command_velocity(v, dt)
             return
-        from langservo.sim.robot import Pose, expmap
+        from langservo.sim.pose import Pose, expmap
 
         robot = self.robot
         v = np.clip(v, -robot.velocity_limits(), robot.velocity_limits())

@@ -9,14 +9,16 @@ Quick use::
     rng = np.random.default_rng(0)
 
     # data generation: random objects + distractors, random eye-in-hand pose
-    world.reset_random_scene(rng, n_objects=(2, 5), view=None)   # view: "top" | "front" | "random" | None
+    from langservo.sim.random_scenes import reset_random_scene
+    reset_random_scene(world, rng, n_objects=(2, 5), view=None)   # view: "top" | "front" | "random" | None
     obs = world.observe()            # Observation(rgb (H,W,3) uint8, depth (H,W) float32 m, seg (H,W) int32, camera Pose)
     for ref in world.referents(obs): # visible objects/parts: Referent(phrase, phrases, mask (H,W) bool, kind, name)
         ...
     mask = world.mask_for("the lemon", obs)   # GT mask; KeyError unknown phrase, LookupError absent/ambiguous
 
     # suite tasks
-    scene = world.reset_task("rg01", rng, view=None, distractors=(0, 2))   # TaskScene; view "top" | "front" | None
+    from langservo.sim.tasks import reset_task
+    scene = reset_task(world, "rg01", rng, view=None, distractors=(0, 2))   # TaskScene; view "top" | "front" | None
     scene.grasp_prompt, scene.place_prompt   # l1/l2 phrases: what to servo on in each stage (place_prompt None
                                              # for object-gripper rows)
     scene.mask(phrase, obs)                  # = world.mask_for (oracle perception)
@@ -30,7 +32,7 @@ Quick use::
     scene.finish(place_pixel=(u, v))         # stage "place": scene.place(pixel) / scene.pour(pixel); the pixel is the
                                              # target feature point the servo aligned the carried point with
     scene.success() -> bool, scene.reason() -> str, scene.check() -> (bool, str)
-    # Each primitive returns PrimitiveResult(ok, reason); scene.log keeps their reasons.
+    # Each primitive returns a langservo.outcome.PrimitiveOutcome(name, ok, reason); scene.log keeps the reasons.
 
     # scripted stand-ins for the servo stage (ground truth; tests/demos only)
     from langservo.sim.scripted import align_gripper, align_carried
@@ -62,14 +64,17 @@ TinyRenderer, and the arm links behind the camera have no visual meshes (`render
 `python bench/sim.py` measures a control iteration (command + physics + render + oracle mask).
 
 Modules: `config` (SimConfig, SimRobotConfig), `camera`, `objects` (catalogue), `shapes`/`urdf`
-(URDF generation from primitives, cached), `panda`, `robot` (SimRobot), `views` (start poses),
-`world` (SimWorld), `tasks` (TaskScene, success checks), `primitives` (grasp/place/pull/pour).
+(URDF generation from primitives, cached), `panda`, `pose` (Pose, rotvec, expmap), `physics` (the
+client, its clock, JointInfo), `robot` (SimRobot), `views` (start poses), `world` (SimWorld),
+`random_scenes` (data generation scenes), `tasks` (reset_task, TaskScene, success checks),
+`primitives` (grasp/place/pull/pour).
 """
 
 from langservo.sim.camera import CameraConfig
 from langservo.sim.config import SimConfig, SimRobotConfig
 from langservo.sim.objects import Catalogue, ObjectSpec, PartSpec, catalogue
-from langservo.sim.robot import Pose, SimRobot
+from langservo.sim.pose import Pose
+from langservo.sim.robot import SimRobot
 from langservo.sim.world import Observation, Referent, SceneObject, SimWorld
 
 __all__ = [

@@ -24,28 +24,36 @@ and the primitive turns that image alignment into a 3-D motion:
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Iterable
 
 import numpy as np
 import pybullet as pb
 from scipy.spatial.transform import Rotation
 
+from langservo.outcome import PrimitiveOutcome
+from langservo.pixels import at_width
 from langservo.sim.camera import pixel_ray
-from langservo.sim.robot import Pose
+from langservo.sim.physics import joint_info
+from langservo.sim.pose import Pose
+from langservo.sim.robot import SimRobot
+from langservo.sim.world import SceneObject, SimWorld
 
 # Finger width (m) under which closed fingers hold nothing between them: a missed grasp.
 MISSED_WIDTH = 0.002
-
-if TYPE_CHECKING:
-    from langservo.sim.robot import SimRobot
-    from langservo.sim.world import SceneObject, SimWorld
-
-
-@dataclass(frozen=True)
-class PrimitiveResult:
-    ok: bool
-    reason: str
+# How far round the aligned pixel (px at the reference width) rays look for an object when its own ray
+# misses: a mask's centroid can fall just off a curved object.
+SEARCH_PX = 12.0
+# Grasp: how far past the hit link's near side the gripper point may reach (the fingers are 5 cm long).
+GRASP_DEPTH = 0.035
+# Grasp approach: the hand goes first to this far before the grasp point along the approach axis, so
+# that it descends onto the object along that axis and not sideways through it (m).
+PREGRASP = 0.08
+HANDLE_PREGRASP = 0.06  # a handle stands close in front of its door: less room to approach
+LIFT = 0.15  # m the grasp lifts the held object
+# After a place the hand backs off along its approach axis and rises, clear of the released object (m).
+RETRACT_BACK = 0.08
+RETRACT_UP = 0.05
 
 
 @dataclass(frozen=True)
@@ -55,7 +63,7 @@ class RayHit:
     point: np.ndarray  # (3,) world m
 
 
-def cast_pixel(world: "SimWorld", pixel: tuple[float, float] | None, exclude: Iterable[int] = ()) -> RayHit | None:
+def cast_pixel(world: SimWorld, pixel: tuple[float, float] | None, exclude: Iterable[int] = ()) -> RayHit | None:
     """First surface along the camera ray through `pixel` (default gripper point), skipping bodies."""
     cam = world.robot.camera_pose()
     u, v = pixel if pixel is not None else world.camera.gripper_pixel
@@ -79,7 +87,7 @@ def cast_pixel(world: "SimWorld", pixel: tuple[float, float] | None, exclude: It
     return None
 
 
-def cast_near(world: "SimWorld", pixel: tuple[float, float] | None, radius_px: float = 0.0,
+def cast_near(world: SimWorld, pixel: tuple[float, float] | None, radius_px: float = 0.0,
               exclude: Iterable[int] = ()) -> RayHit | None:
     """`cast_pixel`, and when that hits nothing movable, the nearest object hit on rings of rays
     up to `radius_px` around the pixel (a mask's centroid can fall just off a curved object)."""
@@ -95,7 +103,7 @@ def cast_near(world: "SimWorld", pixel: tuple[float, float] | None, radius_px: f
     return hit
 
 
-def _aabb(world: "SimWorld", body: int, link: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def _aabb(world: SimWorld, body: int, link: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     if link is None:
         lo, hi = pb.getAABB(body, -1, physicsClientId=world.client)
         lo, hi = np.array(lo), np.array(hi)
@@ -107,23 +115,23 @@ def _aabb(world: "SimWorld", body: int, link: int | None = None) -> tuple[np.nda
     return np.array(lo), np.array(hi)
 
 
-def _owner(world: "SimWorld", body: int) -> "SceneObject | None":
+def _owner(world: SimWorld, body: int) -> SceneObject | None:
     for o in world.objects:
         if o.body == body or body in o.particles:
             return o
     return None
 
 
-def grasp(world: "SimWorld", pixel: tuple[float, float] | None = None, depth: float = 0.035,
-          lift: float = 0.15, pregrasp: float = 0.08, search_px: float = 12.0) -> PrimitiveResult:
+def grasp(world: SimWorld, pixel: tuple[float, float] | None = None, depth: float = GRASP_DEPTH,
+          lift: float = LIFT, pregrasp: float = PREGRASP, search_px: float = SEARCH_PX) -> PrimitiveOutcome:
     """Descend along the approach axis onto what the pixel's ray hits, close, lift `lift` m.
 
-    When the ray meets no object, rays within `search_px` (at 336 px; scaled) are tried."""
+    When the ray meets no object, rays within `search_px` (at the reference width; scaled) are tried."""
     robot = world.robot
     robot.open_gripper()
-    hit = cast_near(world, pixel, search_px * world.camera.width / 336)
+    hit = cast_near(world, pixel, at_width(search_px, world.camera.width))
     if hit is None or hit.body in world.static_bodies:
-        return PrimitiveResult(False, "grasp: no object on the ray through the aligned pixel")
+        return PrimitiveOutcome("grasp", False, "grasp: no object on the ray through the aligned pixel")
     owner = _owner(world, hit.body)
     hand = robot.hand_pose()
     z = hand.R[:, 2]
@@ -155,21 +163,21 @@ def grasp(world: "SimWorld", pixel: tuple[float, float] | None = None, depth: fl
     robot.move_hand_to(hand_at(goal - z * pregrasp), duration=0.4)
     dp, _ = robot.move_hand_to(hand_at(goal), duration=0.4, max_step=0.005)
     if dp > 0.01:
-        return PrimitiveResult(False, f"grasp: could not reach the grasp pose (IK error {dp:.3f} m)")
+        return PrimitiveOutcome("grasp", False, f"grasp: could not reach the grasp pose (IK error {dp:.3f} m)")
     robot.close_gripper(prefer_body=hit.body if owner is None or hit.body == owner.body else owner.body)
     held = robot.holding()
     if held is None and robot.finger_width() < MISSED_WIDTH:
         # Shut fingers hold nothing: say so before lifting, rather than after an empty lift.
-        return PrimitiveResult(False, "grasp: missed, the fingers closed fully on nothing")
+        return PrimitiveOutcome("grasp", False, "grasp: missed, the fingers closed fully on nothing")
     up = robot.hand_pose()
     robot.move_hand_to(Pose(up.R, up.t + np.array([0, 0, lift])), duration=0.6)
     world.step_time(0.2)
     if held is None:
-        return PrimitiveResult(False, "grasp: the fingers closed on nothing")
-    return PrimitiveResult(True, "grasp: closed on an object and lifted")
+        return PrimitiveOutcome("grasp", False, "grasp: the fingers closed on nothing")
+    return PrimitiveOutcome("grasp", True, "grasp: closed on an object and lifted")
 
 
-def _near_side(world: "SimWorld", body: int, point: np.ndarray, z: np.ndarray, fallback: float) -> float:
+def _near_side(world: SimWorld, body: int, point: np.ndarray, z: np.ndarray, fallback: float) -> float:
     """Where the approach line through `point` first meets `body` (its coordinate along `z`);
     `fallback` when the line misses it. Other bodies on the line (particles, the table) are passed."""
     start, end = point - z * 0.4, point + z * 0.4
@@ -184,26 +192,26 @@ def _near_side(world: "SimWorld", body: int, point: np.ndarray, z: np.ndarray, f
     return fallback
 
 
-def _held_and_below(world: "SimWorld", pixel: tuple[float, float] | None, verb: str,
-                    what: str) -> "tuple[tuple[int, int], RayHit] | PrimitiveResult":
+def _held_and_below(world: SimWorld, pixel: tuple[float, float] | None, verb: str,
+                    what: str) -> tuple[tuple[int, int], RayHit] | PrimitiveOutcome:
     """The held (body, link) and what the ray through `pixel` meets past it and its contents (the
     container / plate), or the failed result that says which is missing."""
     held = world.robot.holding()
     if held is None:
-        return PrimitiveResult(False, f"{verb}: nothing is held")
+        return PrimitiveOutcome(verb, False, f"{verb}: nothing is held")
     owner = _owner(world, held[0])
     exclude = {held[0]} | (set(owner.particles) if owner else set())
-    hit = cast_near(world, pixel, 12.0 * world.camera.width / 336, exclude)
+    hit = cast_near(world, pixel, at_width(SEARCH_PX, world.camera.width), exclude)
     if hit is None or hit.body in world.static_bodies:
-        return PrimitiveResult(False, f"{verb}: no {what} on the ray through the aligned pixel")
+        return PrimitiveOutcome(verb, False, f"{verb}: no {what} on the ray through the aligned pixel")
     return held, hit
 
 
-def place(world: "SimWorld", pixel: tuple[float, float] | None = None, clearance: float = 0.01) -> PrimitiveResult:
+def place(world: SimWorld, pixel: tuple[float, float] | None = None, clearance: float = 0.01) -> PrimitiveOutcome:
     """Carry the held object over the container seen through `pixel`, lower it, open, retract."""
     robot = world.robot
     found = _held_and_below(world, pixel, "place", "container")
-    if isinstance(found, PrimitiveResult):
+    if isinstance(found, PrimitiveOutcome):
         return found
     held, hit = found
     c_lo, c_hi = _aabb(world, hit.body)
@@ -222,36 +230,37 @@ def place(world: "SimWorld", pixel: tuple[float, float] | None = None, clearance
                        max_step=0.005)
     robot.open_gripper()
     hand = robot.hand_pose()
-    robot.move_hand_to(Pose(hand.R, hand.t - hand.R[:, 2] * 0.08 + np.array([0, 0, 0.05])), duration=0.4)
+    robot.move_hand_to(Pose(hand.R, hand.t - hand.R[:, 2] * RETRACT_BACK + np.array([0, 0, RETRACT_UP])),
+                       duration=0.4)
     world.step_time(1.0)
-    return PrimitiveResult(True, "place: released over the container")
+    return PrimitiveOutcome("place", True, "place: released over the container")
 
 
-def pull(world: "SimWorld", obj: "SceneObject", joint_link: int, pixel: tuple[float, float] | None = None,
-         fraction: float = 0.95, duration: float = 2.0) -> PrimitiveResult:
+def pull(world: SimWorld, obj: SceneObject, joint_link: int, pixel: tuple[float, float] | None = None,
+         fraction: float = 0.95, duration: float = 2.0) -> PrimitiveOutcome:
     """Grasp the handle seen at `pixel`, then pull the door/drawer joint `joint_link` open."""
     robot = world.robot
-    g = grasp(world, pixel, lift=0.0, pregrasp=0.06)
+    g = grasp(world, pixel, lift=0.0, pregrasp=HANDLE_PREGRASP)
     held = robot.holding()
     if held is None or held[0] != obj.body:
-        return PrimitiveResult(False, f"pull: handle not grasped ({g.reason})")
+        return PrimitiveOutcome("pull", False, f"pull: handle not grasped ({g.reason})")
     if not _moves_with(world, obj.body, held[1], joint_link):
         # E.g. a door's handle held for the drawer: pulling along the drawer would only drag the fingers
         # over a part that cannot follow.
-        return PrimitiveResult(False, f"pull: grasped {_link_name(world, obj.body, held[1])}, which the "
+        return PrimitiveOutcome("pull", False, f"pull: grasped {_link_name(world, obj.body, held[1])}, which the "
                                       f"joint of {_link_name(world, obj.body, joint_link)} does not move")
-    info = pb.getJointInfo(obj.body, joint_link, physicsClientId=world.client)
-    lower, upper = info[8], info[9]
-    parent = info[16]
-    # getJointInfo gives the joint frame relative to the parent's centre-of-mass frame.
+    info = joint_info(world.client, obj.body, joint_link)
+    lower, upper = info.lower_limit, info.upper_limit
+    parent = info.parent_index
+    # The joint frame is given relative to the parent's centre-of-mass frame.
     ppos, porn = ((pb.getBasePositionAndOrientation(obj.body, physicsClientId=world.client)) if parent < 0 else
                   pb.getLinkState(obj.body, parent, computeForwardKinematics=True, physicsClientId=world.client)[0:2])
     parent_pose = Pose.from_pb(ppos, porn)
-    joint_frame = parent_pose.compose(Pose.from_pb(info[14], info[15]))
-    axis = joint_frame.R @ np.array(info[13])
+    joint_frame = parent_pose.compose(Pose.from_pb(info.parent_frame_position, info.parent_frame_orientation))
+    axis = joint_frame.R @ np.array(info.axis)
     origin = joint_frame.t
     start = robot.hand_pose()
-    revolute = info[2] != pb.JOINT_PRISMATIC
+    revolute = info.type != pb.JOINT_PRISMATIC
     if revolute:
         # The gripper point follows the handle's arc; the handle turns in the pinch
         # (SimRobot.pivot_grasp), so the hand need not turn with the door (see _door_hand).
@@ -273,11 +282,11 @@ def pull(world: "SimWorld", obj: "SceneObject", joint_link: int, pixel: tuple[fl
     robot.open_gripper()
     world.step_time(0.3)
     q1 = pb.getJointState(obj.body, joint_link, physicsClientId=world.client)[0]
-    moved = f"{math.degrees(q1 - q0):.1f} deg" if info[2] == pb.JOINT_REVOLUTE else f"{(q1 - q0) * 100:.1f} cm"
-    return PrimitiveResult(True, f"pull: moved the hand along the joint; it opened {moved}")
+    moved = f"{math.degrees(q1 - q0):.1f} deg" if info.type == pb.JOINT_REVOLUTE else f"{(q1 - q0) * 100:.1f} cm"
+    return PrimitiveOutcome("pull", True, f"pull: moved the hand along the joint; it opened {moved}")
 
 
-def _door_hand(robot: "SimRobot", start: Pose, tool: np.ndarray, origin: np.ndarray, axis: np.ndarray,
+def _door_hand(robot: SimRobot, start: Pose, tool: np.ndarray, origin: np.ndarray, axis: np.ndarray,
                angle: float, turn: float) -> tuple[Pose, float]:
     """The hand pose for a door opened `angle` rad past the grasp, and how far it turns the hand.
 
@@ -302,7 +311,7 @@ def _door_hand(robot: "SimRobot", start: Pose, tool: np.ndarray, origin: np.ndar
     return hand(turn), turn
 
 
-def _reachable(robot: "SimRobot", hand: Pose) -> bool:
+def _reachable(robot: SimRobot, hand: Pose) -> bool:
     """Whether the arm reaches `hand` from its current joints without re-seeding the IK (the turn
     that needs no other arm configuration); the arm is left where it was."""
     q = robot.joint_positions()
@@ -311,28 +320,28 @@ def _reachable(robot: "SimRobot", hand: Pose) -> bool:
     return dp < 1e-3 and dr < 1e-2
 
 
-def _moves_with(world: "SimWorld", body: int, link: int, joint_link: int) -> bool:
+def _moves_with(world: SimWorld, body: int, link: int, joint_link: int) -> bool:
     """Whether `link` of `body` is `joint_link` or hangs below it (moves when that joint moves)."""
     while link >= 0:
         if link == joint_link:
             return True
-        link = pb.getJointInfo(body, link, physicsClientId=world.client)[16]
+        link = joint_info(world.client, body, link).parent_index
     return False
 
 
-def _link_name(world: "SimWorld", body: int, link: int) -> str:
+def _link_name(world: SimWorld, body: int, link: int) -> str:
     """A link's name for messages ("the base" for -1), underscores as spaces."""
     if link < 0:
         return "the base"
-    return "the " + pb.getJointInfo(body, link, physicsClientId=world.client)[12].decode().replace("_", " ")
+    return "the " + joint_info(world.client, body, link).link_name.decode().replace("_", " ")
 
 
-def pour(world: "SimWorld", pixel: tuple[float, float] | None = None, tilt: float = math.radians(125),
-         height: float = 0.1, duration: float = 2.0) -> PrimitiveResult:
+def pour(world: SimWorld, pixel: tuple[float, float] | None = None, tilt: float = math.radians(125),
+         height: float = 0.1, duration: float = 2.0) -> PrimitiveOutcome:
     """Move the held bottle's mouth above the plate point seen through `pixel`, then tilt it."""
     robot = world.robot
     found = _held_and_below(world, pixel, "pour", "plate")
-    if isinstance(found, PrimitiveResult):
+    if isinstance(found, PrimitiveOutcome):
         return found
     held, hit = found
     lo, hi = _aabb(world, held[0])
@@ -375,4 +384,4 @@ def pour(world: "SimWorld", pixel: tuple[float, float] | None = None, tilt: floa
         robot.move_hand_to(Pose(Rt @ hand.R, goal + Rt @ (hand.t - goal)), duration=duration / steps,
                            max_step=0.03, restarts=2)
     world.step_time(1.5)
-    return PrimitiveResult(True, "pour: tilted the bottle over the plate")
+    return PrimitiveOutcome("pour", True, "pour: tilted the bottle over the plate")

@@ -18,8 +18,8 @@ let light objects slip under the kinematic arm. The robot does not collide with 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pybullet as pb
@@ -27,66 +27,14 @@ from scipy.spatial.transform import Rotation
 
 from langservo.robot import ControlSpace
 from langservo.sim import panda
-from langservo.sim.camera import camera_in_hand
+from langservo.sim.camera import CameraConfig, camera_in_hand
 from langservo.sim.config import SimRobotConfig
-
-if TYPE_CHECKING:
-    from langservo.sim.world import SimWorld
+from langservo.sim.physics import Physics
+from langservo.sim.pose import Pose, expmap, rotvec
 
 AXES = ("vx", "vy", "vz", "wx", "wy", "wz")
 # Tool frame axes in the hand frame: x = hand y, y = -hand x, z = hand z (camera axes without pitch).
 R_HAND_TOOL = np.column_stack([[0, 1, 0], [-1, 0, 0], [0, 0, 1]]).astype(float)
-
-
-def rotvec(R: np.ndarray) -> np.ndarray:
-    """Rotation vector (3,) of a rotation matrix (log map); fast path for the control loop."""
-    c = (np.trace(R) - 1.0) / 2.0
-    angle = math.acos(max(-1.0, min(1.0, c)))
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if angle < 1e-6:
-        return w / 2.0
-    if angle > math.pi - 1e-3:  # near pi the antisymmetric part vanishes: use the robust path
-        return Rotation.from_matrix(R).as_rotvec()
-    return w * (angle / (2.0 * math.sin(angle)))
-
-
-def expmap(w: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a rotation vector (Rodrigues)."""
-    angle = float(np.linalg.norm(w))
-    if angle < 1e-12:
-        return np.eye(3)
-    k = w / angle
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * (K @ K)
-
-
-@dataclass
-class Pose:
-    """Rigid pose: R (3,3) rotation frame->world, t (3,) m."""
-
-    R: np.ndarray
-    t: np.ndarray
-
-    def compose(self, other: "Pose") -> "Pose":
-        return Pose(self.R @ other.R, self.t + self.R @ other.t)
-
-    def inverse(self) -> "Pose":
-        return Pose(self.R.T, -self.R.T @ self.t)
-
-    @property
-    def quat(self) -> tuple[float, float, float, float]:
-        x, y, z, w = Rotation.from_matrix(self.R).as_quat()
-        return (float(x), float(y), float(z), float(w))
-
-    @staticmethod
-    def from_pb(pos, orn) -> "Pose":
-        return Pose(np.array(pb.getMatrixFromQuaternion(orn)).reshape(3, 3), np.asarray(pos, dtype=float))
-
-    def matrix(self) -> np.ndarray:
-        T = np.eye(4)
-        T[:3, :3] = self.R
-        T[:3, 3] = self.t
-        return T
 
 
 @dataclass
@@ -97,21 +45,24 @@ class Grasp:
 
 
 class SimRobot:
-    """Panda with eye-in-hand camera and parallel gripper in a `SimWorld`.
+    """Panda with eye-in-hand camera and parallel gripper, loaded as `body` in `physics`.
 
     Implements `langservo.robot.Robot`. Cartesian mode integrates the executed camera (or tool)
     frame motion of `command_velocity` along `axes` for `positions()` (moves made by primitives and
     resets are not added: they are not servo motion); joint mode exposes the 7 arm joints.
+    `render` returns a fresh eye-in-hand RGB frame (the world renders the scene, not the robot).
     """
 
-    def __init__(self, world: "SimWorld", body: int, config: SimRobotConfig) -> None:
-        self._world = world
-        self._cid = world.client
+    def __init__(self, physics: Physics, body: int, config: SimRobotConfig, camera: CameraConfig,
+                 render: Callable[[], np.ndarray]) -> None:
+        self._physics = physics
+        self._render = render
+        self._cid = physics.client
         self.body = body
         self.config = config
-        R_hc, t_hc = camera_in_hand(world.camera)
+        R_hc, t_hc = camera_in_hand(camera)
         self._hand_cam = Pose(R_hc, t_hc)
-        self._hand_tool = Pose(R_HAND_TOOL, np.asarray(world.camera.grasp_point, dtype=float))
+        self._hand_tool = Pose(R_HAND_TOOL, np.asarray(camera.grasp_point, dtype=float))
         self._integrated = np.zeros(len(config.axes)) if config.control_space == "cartesian" else None
         self._axis_idx = [AXES.index(a) for a in config.axes] if config.control_space == "cartesian" else []
         self.grasp: Grasp | None = None
@@ -164,14 +115,14 @@ class SimRobot:
                 self._set_arm(q)
             else:
                 self._cartesian_substep(v, dt)
-            self._world.step_time(dt)
+            self._physics.step_time(dt)
 
     def stop(self) -> None:
         # Kinematic arm: it holds the last pose; nothing is in motion between commands.
         self._set_arm(self.joint_positions())
 
     def camera_image(self) -> np.ndarray:
-        return self._world.observe().rgb
+        return self._render()
 
     def open_gripper(self) -> None:
         self.release()
@@ -287,7 +238,7 @@ class SimRobot:
             R = start.R @ Rotation.from_rotvec(rot.as_rotvec() * a).as_matrix()
             _, dp, dr = self.solve_ik(Pose(R, start.t + a * (hand.t - start.t)), restarts=restarts)
             err = (dp, dr)
-            self._world.step_time(max(duration / n, self._world.config.time_step))
+            self._physics.step_time(max(duration / n, self._physics.time_step))
         return err
 
     # --- internals ------------------------------------------------------------------------------
@@ -324,11 +275,11 @@ class SimRobot:
     def _drive_fingers(self, target: float, max_time: float) -> None:
         self._finger_target = target
         self._hold_fingers()
-        steps = max(1, int(max_time / self._world.config.time_step))
+        steps = max(1, int(max_time / self._physics.time_step))
         last = self.finger_width()
         stalled = 0
         for k in range(steps):
-            self._world.step_physics(1)
+            self._physics.step(1)
             if k % 6 == 5:
                 w = self.finger_width()
                 stalled = stalled + 1 if abs(w - last) < 2e-4 else 0
@@ -342,7 +293,7 @@ class SimRobot:
         closing_axis = self.hand_pose().R[:, 1]
         for finger in (panda.LEFT_FINGER, panda.RIGHT_FINGER):
             for c in pb.getContactPoints(bodyA=self.body, linkIndexA=finger, physicsClientId=self._cid):
-                if c[2] in self._world.static_bodies or c[2] == self.body:
+                if c[2] in self._physics.static_bodies or c[2] == self.body:
                     continue
                 anyhow.setdefault((c[2], c[4]), set()).add(finger)
                 # A pinch pushes along the closing axis; a fingertip resting on a plate does not.

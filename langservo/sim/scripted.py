@@ -15,7 +15,7 @@ import pybullet as pb
 from scipy.spatial.transform import Rotation
 
 from langservo.sim.camera import pixel_ray, project
-from langservo.sim.robot import Pose
+from langservo.sim.pose import Pose
 from langservo.sim.views import target_point
 
 if TYPE_CHECKING:

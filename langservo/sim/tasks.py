@@ -1,6 +1,6 @@
 """Task scenes for the 46 suite rows, their primitives and success checks.
 
-`build_task_scene` (called by `SimWorld.reset_task`) places what a row needs (the target, the
+`reset_task` places what a row needs (the target, the
 carried object and the container, the plate under the fork, the bowl under the spoon, the
 closet), optional distractors that share no phrase with the prompts (so prompts stay
 unambiguous), and moves the arm to a random start pose that sees the target top-down or
@@ -20,20 +20,20 @@ Success (checked by `TaskScene.success()`, explained by `TaskScene.reason()`):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal, Sequence
+from typing import Literal
 
 import numpy as np
 import pybullet as pb
 
+from langservo.outcome import PrimitiveOutcome
 from langservo.sim import panda, primitives
 from langservo.sim.objects import ObjectSpec, PartSpec, catalogue
-from langservo.sim.primitives import PrimitiveResult
+from langservo.sim.physics import joint_info
 from langservo.sim.views import look_at_object
+from langservo.sim.world import Observation, SceneObject, SimWorld
 from langservo.suite import TaskRow, get_task
-
-if TYPE_CHECKING:
-    from langservo.sim.world import Observation, SceneObject, SimWorld
 
 LIFT_SUCCESS = 0.05  # m
 OPEN_FRACTION = 0.6
@@ -65,14 +65,14 @@ def candidates(phrase: str) -> list[tuple[ObjectSpec, PartSpec | None]]:
 class TaskScene:
     """One task episode in a `SimWorld`."""
 
-    world: "SimWorld"
+    world: SimWorld
     task: TaskRow
     view: str
-    target: "SceneObject"  # grasp target (object-gripper) or the container/plate (object-object)
+    target: SceneObject  # grasp target (object-gripper) or the container/plate (object-object)
     target_part: PartSpec | None = None
-    carried: "SceneObject | None" = None
-    support: "SceneObject | None" = None
-    distractors: list["SceneObject"] = field(default_factory=list)
+    carried: SceneObject | None = None
+    support: SceneObject | None = None
+    distractors: list[SceneObject] = field(default_factory=list)
     start_view_ok: bool = True
     initial_bottom: float = 0.0  # lowest z of what must be lifted, at the start
     stage: Literal["grasp", "place", "done"] = "grasp"
@@ -90,16 +90,16 @@ class TaskScene:
         return self.task.prompt_target if self.task.prompt_carried else None
 
     @property
-    def grasp_object(self) -> "SceneObject":
+    def grasp_object(self) -> SceneObject:
         return self.carried if self.carried is not None else self.target
 
-    def mask(self, phrase: str, obs: "Observation") -> np.ndarray:
+    def mask(self, phrase: str, obs: Observation) -> np.ndarray:
         """Ground-truth mask (H,W) bool of one of this scene's phrases (oracle perception)."""
         return self.world.mask_for(phrase, obs)
 
     # --- primitives ---------------------------------------------------------------------------
 
-    def grasp(self, pixel: tuple[float, float] | None = None) -> PrimitiveResult:
+    def grasp(self, pixel: tuple[float, float] | None = None) -> PrimitiveOutcome:
         """Descend, close, lift (after the grasp-stage servo). For pull-open rows use `pull`."""
         if self.task.context == "grasp-and-pour":
             r = primitives.grasp(self.world, pixel, depth=POUR_GRASP_DEPTH)
@@ -134,27 +134,27 @@ class TaskScene:
             w.step_time(0.2)
         return ok
 
-    def place(self, pixel: tuple[float, float] | None = None) -> PrimitiveResult:
+    def place(self, pixel: tuple[float, float] | None = None) -> PrimitiveOutcome:
         r = primitives.place(self.world, pixel)
         self.log.append(r.reason)
         self.stage = "done"
         return r
 
-    def pull(self, pixel: tuple[float, float] | None = None) -> PrimitiveResult:
+    def pull(self, pixel: tuple[float, float] | None = None) -> PrimitiveOutcome:
         joint = self._opening_joint()
         r = primitives.pull(self.world, self.target, joint, pixel)
         self.log.append(r.reason)
         self.stage = "done"
         return r
 
-    def pour(self, pixel: tuple[float, float] | None = None) -> PrimitiveResult:
+    def pour(self, pixel: tuple[float, float] | None = None) -> PrimitiveOutcome:
         r = primitives.pour(self.world, pixel)
         self.log.append(r.reason)
         self.stage = "done"
         return r
 
     def finish(self, grasp_pixel: tuple[float, float] | None = None,
-               place_pixel: tuple[float, float] | None = None) -> PrimitiveResult:
+               place_pixel: tuple[float, float] | None = None) -> PrimitiveOutcome:
         """The primitive of the current stage for this row's context."""
         ctx = self.task.context
         if ctx == "pull-open":
@@ -174,10 +174,10 @@ class TaskScene:
         obj = self.target
         link = obj.link_index(self.target_part)
         while link >= 0:
-            info = pb.getJointInfo(obj.body, link, physicsClientId=self.world.client)
-            if info[2] in (pb.JOINT_REVOLUTE, pb.JOINT_PRISMATIC):
+            info = joint_info(self.world.client, obj.body, link)
+            if info.type in (pb.JOINT_REVOLUTE, pb.JOINT_PRISMATIC):
                 return link
-            link = info[16]
+            link = info.parent_index
         raise RuntimeError(f"{self.task.id}: the handle is not on a moving joint")
 
     def check(self) -> tuple[bool, str]:
@@ -202,10 +202,10 @@ class TaskScene:
             return _resting_in(w, self.carried, self.target)
         if ctx == "pull-open":
             joint = self._opening_joint()
-            info = pb.getJointInfo(self.target.body, joint, physicsClientId=w.client)
+            info = joint_info(w.client, self.target.body, joint)
             q = pb.getJointState(self.target.body, joint, physicsClientId=w.client)[0]
-            frac = (q - info[8]) / (info[9] - info[8])
-            unit = "deg" if info[2] == pb.JOINT_REVOLUTE else "cm"
+            frac = (q - info.lower_limit) / (info.upper_limit - info.lower_limit)
+            unit = "deg" if info.type == pb.JOINT_REVOLUTE else "cm"
             val = math.degrees(q) if unit == "deg" else q * 100
             ok = frac >= OPEN_FRACTION
             return ok, f"opened {frac * 100:.0f}% of the range ({val:.1f} {unit}); need {OPEN_FRACTION * 100:.0f}%"
@@ -224,7 +224,7 @@ class TaskScene:
         return self.check()[1]
 
 
-def _link_label(obj: "SceneObject", link: int) -> str:
+def _link_label(obj: SceneObject, link: int) -> str:
     """The part name of `link` of `obj` ("rest of the <object>" for a link that is no named part)."""
     for part in obj.spec.parts:
         if obj.link_index(part) == link:
@@ -232,12 +232,12 @@ def _link_label(obj: "SceneObject", link: int) -> str:
     return f"rest of the {obj.name}"
 
 
-def _lowest(world: "SimWorld", body: int) -> float:
+def _lowest(world: SimWorld, body: int) -> float:
     lo, _ = primitives._aabb(world, body)
     return float(lo[2])
 
 
-def _resting_in(world: "SimWorld", carried: "SceneObject | None", container: "SceneObject") -> tuple[bool, str]:
+def _resting_in(world: SimWorld, carried: SceneObject | None, container: SceneObject) -> tuple[bool, str]:
     if carried is None:
         return False, "no carried object"
     held = world.robot.holding()
@@ -259,7 +259,7 @@ def _resting_in(world: "SimWorld", carried: "SceneObject | None", container: "Sc
     return True, "the carried object rests in/on the container"
 
 
-def _particles_on_plate(world: "SimWorld", particles: list[int], plate: "SceneObject") -> int:
+def _particles_on_plate(world: SimWorld, particles: list[int], plate: SceneObject) -> int:
     pos, _ = pb.getBasePositionAndOrientation(plate.body, physicsClientId=world.client)
     lo, hi = primitives._aabb(world, plate.body)
     radius = float(min(hi[0] - lo[0], hi[1] - lo[1]) / 2)
@@ -282,9 +282,9 @@ def _views(spec: ObjectSpec, task: TaskRow) -> tuple[str, ...]:
     return spec.views
 
 
-def build_task_scene(world: "SimWorld", task_id: str, rng: np.random.Generator, view: str | None = None,
-                     distractors: int | tuple[int, int] = (0, 2),
-                     distractor_names: Sequence[str] | None = None) -> TaskScene:
+def reset_task(world: SimWorld, task_id: str, rng: np.random.Generator, view: str | None = None,
+               distractors: int | tuple[int, int] = (0, 2),
+               distractor_names: Sequence[str] | None = None) -> TaskScene:
     """Place the row's objects and move the arm to a random start pose seeing the grasp target.
 
     distractor_names: catalogue objects the distractors are drawn from (None: every distractor-ok object);

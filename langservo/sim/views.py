@@ -10,19 +10,18 @@ inside the image above the fingers, and (checked by a render) enough of the targ
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Literal
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import pybullet as pb
+from scipy.spatial.transform import Rotation
 
 from langservo.sim import panda
 from langservo.sim.camera import project
-from langservo.sim.robot import Pose
-
-if TYPE_CHECKING:
-    from langservo.sim.world import SceneObject, SimWorld
+from langservo.sim.pose import Pose
+from langservo.sim.world import SceneObject, SimWorld
 
 ViewKind = Literal["top", "front", "random"]
 
@@ -44,13 +43,13 @@ class ViewSampling:
     tries: int = 40
 
 
-def target_point(world: "SimWorld", obj: "SceneObject", link: int = -1) -> np.ndarray:
+def target_point(world: SimWorld, obj: SceneObject, link: int = -1) -> np.ndarray:
     """Centre (3,) m of the world AABB of one link of an object (-1 = base link)."""
     lo, hi = pb.getAABB(obj.body, link, physicsClientId=world.client)
     return (np.array(lo) + np.array(hi)) / 2
 
 
-def move_rigidly(world: "SimWorld", bodies: Sequence[int], moved: Pose) -> None:
+def move_rigidly(world: SimWorld, bodies: Sequence[int], moved: Pose) -> None:
     """Teleport `bodies` by the rigid motion `moved` (world frame) and stop them: what a held object
     does when the hand holding it is teleported (moving the arm alone would yank it through the
     grasp constraint)."""
@@ -71,8 +70,6 @@ def _frame(z: np.ndarray, up: np.ndarray) -> np.ndarray:
 
 
 def _rot_about(axis: np.ndarray, angle: float) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
     return Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
 
 
@@ -107,7 +104,7 @@ def sample_hand_pose(target: np.ndarray, kind: ViewKind, rng: np.random.Generato
     return Pose(R, grasp_point)
 
 
-def look_at_object(world: "SimWorld", obj: "SceneObject", kind: ViewKind, rng: np.random.Generator,
+def look_at_object(world: SimWorld, obj: SceneObject, kind: ViewKind, rng: np.random.Generator,
                    part: str | None = None, sampling: ViewSampling | None = None, roll: float = 0.0,
                    min_pixels: int | None = None, carried: Sequence[int] = ()) -> bool:
     """Move the arm (teleport) to a random pose of `kind` that sees `obj` (or its `part`).

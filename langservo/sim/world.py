@@ -18,11 +18,12 @@ from langservo.sim import panda
 from langservo.sim.camera import CameraConfig, depth_from_buffer, projection_matrix, view_matrix
 from langservo.sim.config import SimConfig
 from langservo.sim.objects import ObjectSpec, PartSpec, catalogue
-from langservo.sim.robot import Pose, SimRobot
+from langservo.sim.physics import Physics, joint_info
+from langservo.sim.pose import Pose
+from langservo.sim.robot import SimRobot
 from langservo.sim.urdf import build_urdf, default_cache_dir, write_cached
 
 ReferentKind = Literal["object", "part"]
-ViewKind = Literal["top", "front", "random"]
 
 WORKSPACE_X = (0.38, 0.68)
 WORKSPACE_Y = (-0.25, 0.25)
@@ -78,23 +79,22 @@ class SceneObject:
 
 
 class SimWorld:
-    """The simulated tabletop. Create once, then `reset_task` / `reset_random_scene` per episode."""
+    """The simulated tabletop. Create once, then set up each episode with `langservo.sim.tasks.reset_task`
+    (a suite row) or `langservo.sim.random_scenes.reset_random_scene` (training data)."""
 
     def __init__(self, config: SimConfig | None = None) -> None:
         self.config = config or SimConfig()
         self.camera: CameraConfig = self.config.camera_config
-        self.client = pb.connect(pb.DIRECT)
+        self.physics = Physics(pb.connect(pb.DIRECT), self.config.time_step)
         self._cache = Path(self.config.cache_dir) if self.config.cache_dir else default_cache_dir()
         self._urdf_paths: dict[str, Path] = {}
-        self._time_debt = 0.0
-        self.steps = 0  # physics steps taken: the simulated clock (`sim_time`)
         cid = self.client
         pb.resetSimulation(physicsClientId=cid)
         pb.setGravity(0, 0, -9.81, physicsClientId=cid)
         pb.setTimeStep(self.config.time_step, physicsClientId=cid)
         pb.setPhysicsEngineParameter(numSolverIterations=50, physicsClientId=cid)
         self.table = self._make_table()
-        self.static_bodies: set[int] = {self.table}
+        self.physics.static_bodies.add(self.table)
         robot_urdf = panda.panda_urdf(self._cache, self.config.render_arm)
         body = pb.loadURDF(str(robot_urdf), [0, 0, 0], useFixedBase=True,
                            flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
@@ -103,7 +103,7 @@ class SimWorld:
             # The arm follows IK kinematically; contacts with the (static) table would only push it
             # off its commanded pose, so the robot does not collide with the table.
             pb.setCollisionFilterPair(body, self.table, j, -1, 0, physicsClientId=cid)
-        self.robot = SimRobot(self, body, self.config.robot)
+        self.robot = SimRobot(self.physics, body, self.config.robot, self.camera, self._camera_rgb)
         self.objects: list[SceneObject] = []
         self._proj = projection_matrix(self.camera)
         self._rays: tuple[np.ndarray, np.ndarray] | None = None
@@ -113,10 +113,20 @@ class SimWorld:
 
     # --- lifecycle ------------------------------------------------------------------------------
 
+    @property
+    def client(self) -> int:
+        """The PyBullet client id (-1 once closed)."""
+        return self.physics.client
+
+    @property
+    def static_bodies(self) -> set[int]:
+        """Bodies that never move (the table)."""
+        return self.physics.static_bodies
+
     def close(self) -> None:
         if self.client >= 0:
             pb.disconnect(physicsClientId=self.client)
-            self.client = -1
+            self.physics.client = -1
 
     def __enter__(self) -> "SimWorld":
         return self
@@ -149,21 +159,21 @@ class SimWorld:
     # --- time -----------------------------------------------------------------------------------
 
     def step_physics(self, n: int = 1) -> None:
-        for _ in range(n):
-            pb.stepSimulation(physicsClientId=self.client)
-        self.steps += n
+        self.physics.step(n)
+
+    @property
+    def steps(self) -> int:
+        """Physics steps taken since the world was made."""
+        return self.physics.steps
 
     @property
     def sim_time(self) -> float:
         """Simulated seconds since the world was made (physics steps x time step)."""
-        return self.steps * self.config.time_step
+        return self.physics.sim_time
 
     def step_time(self, seconds: float) -> None:
         """Advance physics by `seconds` (fractions of a step carry over to the next call)."""
-        self._time_debt += seconds
-        n = int(self._time_debt / self.config.time_step + 1e-9)
-        self._time_debt -= n * self.config.time_step
-        self.step_physics(n)
+        self.physics.step_time(seconds)
 
     # --- objects --------------------------------------------------------------------------------
 
@@ -190,9 +200,9 @@ class SimWorld:
                            useFixedBase=spec.fixed_base, physicsClientId=self.client)
         links = {pb.getBodyInfo(body, physicsClientId=self.client)[0].decode(): -1}
         for j in range(pb.getNumJoints(body, physicsClientId=self.client)):
-            info = pb.getJointInfo(body, j, physicsClientId=self.client)
-            links[info[12].decode()] = j
-            if info[2] != pb.JOINT_FIXED:
+            info = joint_info(self.client, body, j)
+            links[info.link_name.decode()] = j
+            if info.type != pb.JOINT_FIXED:
                 # Free joints (doors, drawer): no default velocity motor, only URDF damping/friction.
                 pb.setJointMotorControl2(body, j, pb.VELOCITY_CONTROL, force=0.02, physicsClientId=self.client)
         obj = SceneObject(spec, body, links, role)
@@ -247,6 +257,9 @@ class SimWorld:
         raise LookupError(f"object {name!r} is not in the scene; present: {[o.name for o in self.objects]}")
 
     # --- rendering ------------------------------------------------------------------------------
+
+    def _camera_rgb(self) -> np.ndarray:
+        return self.observe().rgb
 
     def observe(self) -> Observation:
         """Render the eye-in-hand camera (TinyRenderer) with link-index segmentation."""
@@ -347,54 +360,3 @@ class SimWorld:
                 if int(mask.sum()) >= min_pixels:
                     out.append(Referent(unique[0], unique, mask, kind, name))
         return out
-
-    # --- scenes ---------------------------------------------------------------------------------
-
-    def reset_random_scene(self, rng: np.random.Generator, n_objects: tuple[int, int] = (2, 5),
-                           view: ViewKind | None = None, names: Sequence[str] | None = None,
-                           closet_prob: float = 0.15) -> list[SceneObject]:
-        """Random catalogue objects + distractors on the table and a random eye-in-hand pose that
-        looks at one of them (top-down, frontal or random oblique). For data generation.
-
-        `names` restricts the pool (default: every object usable as a distractor); with
-        probability `closet_prob` the closet also stands behind them (then the camera may look at
-        one of its doors, handles or the drawer, frontally)."""
-        from langservo.sim.views import look_at_object
-
-        lo, hi = n_objects
-        if not 1 <= lo <= hi:
-            raise ValueError(f"n_objects must be (min, max) with 1 <= min <= max, got {n_objects}")
-        self.clear_objects()
-        self.robot.reset_joints(panda.HOME_Q, fingers=panda.FINGER_OPEN)
-        pool = [o.name for o in catalogue().objects if o.distractor_ok] if names is None else list(names)
-        closet = None
-        if "closet" in pool or (names is None and rng.random() < closet_prob):
-            pool = [n for n in pool if n != "closet"]
-            closet = self.add_object("closet", [0.8, float(rng.uniform(-0.1, 0.1))], float(rng.uniform(-0.15, 0.15)))
-            for part in closet.spec.parts:  # doors/drawer a little open at random
-                if part.joint_range is not None:
-                    q = float(rng.uniform(0, 0.5)) * (part.joint_range[1] - part.joint_range[0])
-                    pb.resetJointState(closet.body, closet.links[part.link], q, physicsClientId=self.client)
-        k = int(rng.integers(lo, hi + 1))
-        chosen = [pool[i] for i in rng.choice(len(pool), size=min(k, len(pool)), replace=False)] if pool else []
-        objs = self.place_random(rng, chosen)
-        self.settle()
-        if closet is not None:
-            objs = [closet] + objs
-        if objs:
-            focus = objs[int(rng.integers(len(objs)))]
-            if focus is closet:
-                part = closet.spec.parts[int(rng.integers(len(closet.spec.parts)))]
-                look_at_object(self, focus, "front", rng, part=part.name, roll=part.front_roll)
-            else:
-                kind = view or ("top", "front", "random")[int(rng.integers(3))]
-                look_at_object(self, focus, kind, rng)
-        return objs
-
-    def reset_task(self, task_id: str, rng: np.random.Generator, view: Literal["top", "front"] | None = None,
-                   distractors: int | tuple[int, int] = (0, 2), distractor_names: Sequence[str] | None = None):
-        """Scene for one suite row (see `langservo.sim.tasks.TaskScene`; ``distractor_names`` restricts the
-        distractors to those catalogue objects)."""
-        from langservo.sim.tasks import build_task_scene
-
-        return build_task_scene(self, task_id, rng, view, distractors, distractor_names)
