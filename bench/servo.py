@@ -10,13 +10,13 @@ The model is the built-in one (langservo/segmentation/builtin/) when it is insta
 random-weight compact CLIPU2Net of the default compact size (same compute, meaningless maps);
 the output says which. Target: >= 5 Hz.
 
-Torch runs with the pipeline's thread count (`frontends.default_threads()`, half the cores) and,
+Torch runs with the pipeline's thread count (`perception_setup.default_threads()`, half the cores) and,
 for comparison, torch's default; keys without a `_tN` suffix are the pipeline's setting.
 
 With --background the model runs on a worker thread (`perception.background`: KLT tracking in the loop,
 each result brought forward to the current frame), for the paper's full-size architecture (CLIP ViT-B/16 at
 336 px + decoder, random weights: same compute as trained weights) and for the built-in model, each timed
-against the synchronous loop in the same run. Threads from `frontends.split_threads`: the model gets all
+against the synchronous loop in the same run. Threads from `perception_setup.split_threads`: the model gets all
 cores but one, the loop (and its OpenCV) one. Targets: >= 10 Hz with the paper's model, >= 20 Hz with the
 built-in one. "perception" is then the loop's own share: tracking, compensation and handing frames over.
 Random weights mark next to nothing, so with the paper's model each job runs the whole model and then hands
@@ -41,7 +41,7 @@ import numpy as np
 def _random_compact_model(folder: Path):  # noqa: ANN202 - CLIPU2Net
     from langservo.segmentation import CLIPU2Net, CLIPU2NetConfig
     from langservo.segmentation.tokenizer import build_clip_tokenizer
-    from langservo.suite import load_tasks
+    from langservo.tasktable import load_tasks
 
     corpus = [p for r in load_tasks() for p in (r.task_text, r.prompt_target, r.prompt_carried) if p]
     tok = build_clip_tokenizer(corpus, folder / "tokenizer", vocab_size=2048)
@@ -187,11 +187,11 @@ def model_results(log: dict) -> dict[str, float]:
 def background_bench(args: argparse.Namespace) -> dict[str, object]:
     """The loop with the model in the background (the paper's ViT-B/16 and the built-in model), and the
     synchronous loop with each, interleaved in one run; torch threads for the model and OpenCV's for the loop
-    from `frontends.split_threads`."""
+    from `perception_setup.split_threads`."""
     import cv2
     import torch
 
-    from langservo.pipeline.frontends import split_threads
+    from langservo.pipeline.perception_setup import split_threads
 
     model_threads, loop_threads = split_threads()
     torch.set_num_threads(model_threads)
@@ -261,7 +261,7 @@ def main() -> int:
         return 0
     import torch
 
-    from langservo.pipeline.frontends import default_threads
+    from langservo.pipeline.perception_setup import default_threads
 
     threads = args.threads or sorted({default_threads(), torch.get_num_threads()})
     model, which = load_bench_model(args.model)

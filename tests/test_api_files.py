@@ -77,7 +77,7 @@ def test_written_files_get_the_usual_mode_respecting_the_umask(tmp_path, umask_0
     from langservo.atomic import write_json_atomic
     from langservo.control import plot_history
     from langservo.control.types import StepRecord
-    from langservo.pipeline.recording import VideoRecorder
+    from langservo.pipeline.videofile import VideoRecorder
     from langservo.pipeline.results import AttemptLog
     from langservo.segmentation.commands import save_png_atomic
 

@@ -134,7 +134,7 @@ def test_paper_model_from_the_weights_cache(files, tmp_path, monkeypatch):
 
     import numpy as np
 
-    from langservo.pipeline.frontends import load_predictor
+    from langservo.pipeline.perception_setup import load_predictor
     from langservo.segmentation.authors_io import load_authors_checkpoint
     from langservo.segmentation.openai_clip import build_openai_clip
     from langservo.segmentation.predictor import SegmentationPredictor

@@ -15,7 +15,7 @@ from langservo.geometry import (
     make_interaction,
     saliency_features,
 )
-from langservo.suite import load_tasks
+from langservo.tasktable import load_tasks
 
 W, H = 80, 64
 SETTINGS = settings(max_examples=15, deadline=None)

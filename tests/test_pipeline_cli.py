@@ -10,7 +10,7 @@ import pytest
 
 from langservo.cli import main
 from langservo.pipeline import commands
-from langservo.pipeline.frontends import PerceptionFactory, PerceptionSetupError, load_predictor
+from langservo.pipeline.perception_setup import PerceptionFactory, PerceptionSetupError, load_predictor
 
 
 def _no_world(*args, **kwargs):
@@ -128,9 +128,9 @@ def test_servo_outputs_are_checked_before_the_robot_moves(tmp_path, capsys, no_s
 
 def test_ctrl_c_during_a_stage_leaves_a_valid_log_marked_interrupted(tmp_path, capsys, monkeypatch):
     pytest.importorskip("pybullet")
-    import langservo.pipeline.video as video
+    import langservo.pipeline.overlay as overlay
 
-    real, calls = video.overlay_frame, []
+    real, calls = overlay.overlay_frame, []
 
     def overlay_then_interrupt(ev, *rest):
         calls.append(ev.stage)
@@ -138,7 +138,7 @@ def test_ctrl_c_during_a_stage_leaves_a_valid_log_marked_interrupted(tmp_path, c
             raise KeyboardInterrupt
         return real(ev, *rest)
 
-    monkeypatch.setattr(video, "overlay_frame", overlay_then_interrupt)
+    monkeypatch.setattr(overlay, "overlay_frame", overlay_then_interrupt)
     out = tmp_path / "run"
     code = main(["servo", "--task", "grasp the apple", "--perception", "oracle", "--image-size", "128",
                  "--view", "top", "--out", str(out)])

@@ -10,8 +10,8 @@ import pytest
 from langservo.cli import main
 from langservo.perception.background import BackgroundPerception
 from langservo.perception.latency import SimulatedLatency, ThreadScheduler, WaitingPerception
-from langservo.pipeline.frontends import PerceptionFactory, PerceptionSetupError, split_threads
-from langservo.pipeline.suite import SuiteConfig
+from langservo.pipeline.perception_setup import PerceptionFactory, PerceptionSetupError, split_threads
+from langservo.pipeline.suite_runner import SuiteConfig
 
 
 class _Env:

@@ -332,8 +332,8 @@ def test_aligned_pixel_uses_the_point_or_its_foot_on_the_line():
 def test_oracle_run_reaches_success_per_context(task_id, seed):
     pytest.importorskip("pybullet")
     from langservo.pipeline.environment import SimTaskEnvironment, make_sim_world
-    from langservo.pipeline.frontends import PerceptionFactory
-    from langservo.suite import get_task
+    from langservo.pipeline.perception_setup import PerceptionFactory
+    from langservo.tasktable import get_task
 
     world = make_sim_world(144)
     try:

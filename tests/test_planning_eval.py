@@ -6,7 +6,7 @@ import pytest
 
 from langservo.cli import main
 from langservo.planning import Plan, RulePlanner, load_reworded, plan_eval
-from langservo.suite import get_task, load_tasks
+from langservo.tasktable import get_task, load_tasks
 
 
 def test_rule_planner_scores(capsys):

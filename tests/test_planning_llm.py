@@ -12,7 +12,7 @@ import pytest
 from PIL import Image
 
 from langservo.planning import LLMAnswerError, LLMConfigError, LLMError, LLMPlanner, LLMRequestError, LLMSettings, Plan
-from langservo.suite import get_task
+from langservo.tasktable import get_task
 
 
 class ChatServer:

@@ -11,7 +11,7 @@ import time
 import pytest
 
 from langservo.planning import LLMPlanner, LLMRequestError, LLMSettings, Plan
-from langservo.suite import get_task
+from langservo.tasktable import get_task
 
 GOOD = json.dumps({"choices": [{"message": {"content": Plan.from_task_row(get_task("rg01")).to_json()}}]}).encode()
 

@@ -6,7 +6,7 @@ import pytest
 
 from langservo.geometry.spec import ConstraintSpec
 from langservo.planning import Plan, PlanValidationError, Prompts
-from langservo.suite import get_task, load_tasks
+from langservo.tasktable import get_task, load_tasks
 
 
 def _pp(**overrides):

@@ -16,7 +16,7 @@ from langservo.planning import (
     parse_instruction,
     plan_matches,
 )
-from langservo.suite import get_task, load_tasks
+from langservo.tasktable import get_task, load_tasks
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ import pytest
 
 from langservo.pipeline.results import AttemptLog, RunFolderError
 from langservo.pipeline.runfolder import RunFolder, RunSettings
-from langservo.pipeline.suite import SuiteConfig, run_suite
+from langservo.pipeline.suite_runner import SuiteConfig, run_suite
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}

@@ -1,7 +1,7 @@
 import pytest
 
 from langservo.pipeline.scoring import attempts_needed, average, row_rates, target_score
-from langservo.suite import load_tasks
+from langservo.tasktable import load_tasks
 
 
 @pytest.mark.parametrize(

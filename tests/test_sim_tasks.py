@@ -13,7 +13,7 @@ from langservo.robot import Robot
 from langservo.sim import SimConfig, SimRobotConfig, SimWorld, panda, primitives
 from langservo.sim.robot import Pose
 from langservo.sim.scripted import align_carried, align_gripper
-from langservo.suite import load_tasks
+from langservo.tasktable import load_tasks
 
 
 def make_world(size: int = 64, **robot) -> SimWorld:

@@ -101,7 +101,7 @@ def test_random_scene(world):
 
 
 def test_catalogue_covers_task_table():
-    from langservo.suite import load_tasks
+    from langservo.tasktable import load_tasks
 
     phrases = catalogue().all_phrases()
     for row in load_tasks():

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from langservo.pipeline.suite import SuiteConfig, attempt_seed, run_suite
+from langservo.pipeline.suite_runner import SuiteConfig, attempt_seed, run_suite
 
 
 class _Interrupt(Exception):
@@ -84,7 +84,7 @@ def _fake_run(folder, mode, successes):
 
 
 def test_merge_runs_builds_one_table_and_refuses_double_modes(tmp_path):
-    from langservo.pipeline.suite import merge_runs
+    from langservo.pipeline.suite_runner import merge_runs
 
     a = _fake_run(tmp_path / "a", "oracle", {"rg01": [True], "rg02": [False, True]})
     b = _fake_run(tmp_path / "b", "classical", {"rg01": [False, False, False]})
@@ -98,7 +98,7 @@ def test_merge_runs_builds_one_table_and_refuses_double_modes(tmp_path):
 
 
 def test_worker_shares_interleave_the_targets():
-    from langservo.pipeline.suite import worker_shares
+    from langservo.pipeline.suite_runner import worker_shares
 
     shares = worker_shares(SuiteConfig(tasks=("rg01", "rg02", "rg03", "pp01", "po03")), 2)
     assert [s.tasks for s in shares] == [("rg01", "rg03", "po03"), ("rg02", "pp01")]
@@ -115,7 +115,7 @@ def test_worker_shares_interleave_the_targets():
 @pytest.mark.e2e
 def test_parallel_suite_matches_the_serial_one_and_resumes(tmp_path):
     pytest.importorskip("pybullet")
-    from langservo.pipeline.suite import run_suite_parallel
+    from langservo.pipeline.suite_runner import run_suite_parallel
 
     tasks = ("pp01", "pp09")  # pp09 ran differently after pp01 in a reused simulator
     serial = SuiteConfig(perceptions=("oracle",), tasks=tasks, attempts=1, out_dir=tmp_path / "serial", image_size=128)

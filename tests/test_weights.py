@@ -115,7 +115,7 @@ def test_fetch_cli_downloads_and_reports_unreachable(server, monkeypatch, tmp_pa
 
 def test_paper_model_offline_message(monkeypatch, tmp_path, capsys):
     from langservo.cli import main
-    from langservo.pipeline.frontends import PerceptionSetupError, check_model_dir
+    from langservo.pipeline.perception_setup import PerceptionSetupError, check_model_dir
     from langservo.segmentation import load_model
 
     monkeypatch.setenv("LANGSERVO_WEIGHTS", str(tmp_path))

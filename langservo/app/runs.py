@@ -25,7 +25,7 @@ class RunCancelled(Exception):
 
 def suite_choices() -> list[str]:
     """'id: task text' for each of the suite's 46 tasks."""
-    from langservo.suite import load_tasks
+    from langservo.tasktable import load_tasks
 
     return [f"{r.id}: {r.task_text}" for r in load_tasks()]
 
@@ -118,7 +118,7 @@ class RunJob:
 
     def _run(self) -> None:
         from langservo.pipeline.commands import prepare_servo, run_servo
-        from langservo.pipeline.frontends import PerceptionSetupError
+        from langservo.pipeline.perception_setup import PerceptionSetupError
 
         args = self.options.args()
         try:

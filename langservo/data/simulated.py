@@ -99,7 +99,7 @@ class DatagenConfig:
 
     def __post_init__(self) -> None:
         if self.tasks is not None:
-            from langservo.suite import load_tasks
+            from langservo.tasktable import load_tasks
 
             known = [t.id for t in load_tasks()]
             unknown = [t for t in self.tasks if t not in known]
@@ -281,7 +281,7 @@ def _render_shard(args: tuple[str, int, int, int, DatagenConfig, str, list[str]]
     from langservo.sim.config import SimConfig
     from langservo.sim.world import SimWorld
 
-    from langservo.suite import load_tasks
+    from langservo.tasktable import load_tasks
 
     tasks = [t for t in load_tasks() if cfg.tasks is None or t.id in cfg.tasks]
     task_ids = [t.id for t in tasks]

@@ -146,7 +146,7 @@ def _lower_priority(nice: int) -> None:
 @dataclass
 class ThreadScheduler:
     """Job run on one worker thread; `clock` (default: monotonic wall time) stamps submission and readiness.
-    Torch's intra-op threads are process-wide: the caller sets them for the model (`frontends`).
+    Torch's intra-op threads are process-wide: the caller sets them for the model (`pipeline.perception_setup`).
 
     nice: the worker runs this much nicer than the control loop, so that where the two share a core the loop
     keeps its rate and the model's latency grows instead (compensated by tracking)."""

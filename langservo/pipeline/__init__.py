@@ -30,13 +30,13 @@ _EXPORTS: dict[str, str] = {
     "PANDA_SERVO": "langservo.pipeline.runner",
     "AxisSubsetRobot": "langservo.pipeline.axes",
     "stage_axes": "langservo.pipeline.axes",
-    "PerceptionFactory": "langservo.pipeline.frontends",
-    "PerceptionSetupError": "langservo.pipeline.frontends",
-    "load_predictor": "langservo.pipeline.frontends",
-    "SuiteConfig": "langservo.pipeline.suite",
-    "run_suite": "langservo.pipeline.suite",
-    "VideoRecorder": "langservo.pipeline.recording",
-    "overlay_frame": "langservo.pipeline.video",
+    "PerceptionFactory": "langservo.pipeline.perception_setup",
+    "PerceptionSetupError": "langservo.pipeline.perception_setup",
+    "load_predictor": "langservo.pipeline.perception_setup",
+    "SuiteConfig": "langservo.pipeline.suite_runner",
+    "run_suite": "langservo.pipeline.suite_runner",
+    "VideoRecorder": "langservo.pipeline.videofile",
+    "overlay_frame": "langservo.pipeline.overlay",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -33,7 +33,7 @@ def _norm(text: str) -> str:
 def task_row_for(text: str, plan: Any | None = None) -> Any:
     """The suite row whose scene fits `text`: its task text or target named exactly, else the row
     whose prompts (and context) equal the plan's. ValueError saying what is known otherwise."""
-    from langservo.suite import load_tasks
+    from langservo.tasktable import load_tasks
 
     rows = load_tasks()
     key = _norm(text)
@@ -53,7 +53,7 @@ def task_row_for(text: str, plan: Any | None = None) -> Any:
     raise ValueError(
         f"no simulated scene for {text!r}: the simulator builds the scenes of the suite's 46 targets; "
         "name one of them, e.g. " + "; ".join(repr(r.task_text) for r in rows[::9])
-        + " (`langservo suite --help`, langservo/suite/paper_tasks.csv)"
+        + " (`langservo suite --help`, langservo/tasktable/paper_tasks.csv)"
     )
 
 
@@ -83,7 +83,7 @@ def _stage_line(stage: Any) -> str:
 def check_outputs(out_dir: Path, video: Path | None) -> str | None:
     """What is wrong with the output paths (None when they can be written; nothing is created): checked
     before the robot moves, so that a finished run is never lost to an unwritable path."""
-    from langservo.pipeline.recording import VIDEO_SUFFIXES
+    from langservo.pipeline.videofile import VIDEO_SUFFIXES
 
     if out_dir.exists() and not out_dir.is_dir():
         return f"--out {out_dir} is a file, not a folder; give a folder for servo.json, the plots and the video"
@@ -130,7 +130,7 @@ def prepare_servo(args: argparse.Namespace, task_text: str, out_dir: Path | None
                   video: Path | None = None) -> tuple[Any, Any, Any]:
     """(perception factory, planner, scene row) for a run, or ValueError / PerceptionSetupError saying
     what is wrong (the output paths, when given, the model, the task); nothing has moved yet."""
-    from langservo.pipeline.frontends import PerceptionFactory
+    from langservo.pipeline.perception_setup import PerceptionFactory
 
     if out_dir is not None:
         problem = check_outputs(out_dir, video)
@@ -162,7 +162,7 @@ class _Progress:
                  on_frame: Any = None, log: Any = None) -> None:
         self.max_iterations = max_iterations
         self.recorder = recorder
-        self.frames = frames  # pipeline.video.SideBySide, or None without a video
+        self.frames = frames  # pipeline.overlay.SideBySide, or None without a video
         self.write_partial = write_partial  # called with the stages done so far
         self.on_frame = on_frame
         self.log = log or (lambda line: print(line, flush=True))
@@ -203,10 +203,10 @@ def run_servo(args: argparse.Namespace, task_text: str, prepared: tuple[Any, Any
     servo.json is written after every stage and at the end; on Ctrl-C its status is "interrupted"
     with the stage it stopped in named. `log(line)` gets the progress lines (default: print)."""
     from langservo.pipeline.environment import SimTaskEnvironment, make_sim_world
-    from langservo.pipeline.recording import VideoRecorder
+    from langservo.pipeline.videofile import VideoRecorder
     from langservo.pipeline.results import write_json_atomic
     from langservo.pipeline.runner import RunInterrupted, TaskResult, TaskRunConfig, run_task
-    from langservo.pipeline.video import SideBySide
+    from langservo.pipeline.overlay import SideBySide
 
     factory, planner, row = prepared
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -239,7 +239,7 @@ def run_servo(args: argparse.Namespace, task_text: str, prepared: tuple[Any, Any
 
 def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: Path | None) -> tuple[int, dict]:
     """Plan, build the scene, servo, record; returns (exit code, JSON log)."""
-    from langservo.pipeline.frontends import PerceptionSetupError
+    from langservo.pipeline.perception_setup import PerceptionSetupError
 
     try:
         prepared = prepare_servo(args, task_text, out_dir, video)
@@ -282,9 +282,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 # --- suite -----------------------------------------------------------------------------------
 def _cmd_suite(args: argparse.Namespace) -> int:
-    from langservo.pipeline.frontends import PerceptionSetupError
+    from langservo.pipeline.perception_setup import PerceptionSetupError
     from langservo.pipeline.seeds import merge_seed_runs, parse_seeds, seed_dirs
-    from langservo.pipeline.suite import SuiteConfig, merge_runs, planner_row_accuracy
+    from langservo.pipeline.suite_runner import SuiteConfig, merge_runs, planner_row_accuracy
 
     if args.merge:
         try:
@@ -340,7 +340,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
 
 
 def _run_one_seed(config: Any, workers: int) -> dict[str, Any]:
-    from langservo.pipeline.suite import run_suite, run_suite_parallel
+    from langservo.pipeline.suite_runner import run_suite, run_suite_parallel
 
     if workers > 1:
         return run_suite_parallel(config, workers)
@@ -359,7 +359,7 @@ def _run_seeds(config: Any, seeds: tuple[int, ...], workers: int) -> int:
     import dataclasses
 
     from langservo.pipeline.seeds import seed_dir, write_seeds_report
-    from langservo.pipeline.suite import planner_row_accuracy
+    from langservo.pipeline.suite_runner import planner_row_accuracy
 
     for seed in seeds:
         one = dataclasses.replace(config, seed=seed, out_dir=seed_dir(config.out_dir, seed))

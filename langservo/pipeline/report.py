@@ -8,7 +8,7 @@ from typing import Any
 
 from langservo.pipeline.results import AttemptLog, write_json_atomic
 from langservo.pipeline.scoring import average, row_rates, target_score
-from langservo.suite import TaskRow, load_tasks
+from langservo.tasktable import TaskRow, load_tasks
 
 # Order and names of perception modes in the table.
 MODE_TITLES: dict[str, str] = {"model": "CLIPU2Net (ours)", "oracle": "Oracle masks", "classical": "Classical (KLT)"}

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 
-from langservo.suite import TaskRow
+from langservo.tasktable import TaskRow
 
 ATTEMPT_SCORES: tuple[float, ...] = (1.0, 0.5, 0.0)
 

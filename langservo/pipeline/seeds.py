@@ -16,7 +16,7 @@ from typing import Any
 
 from langservo.pipeline.report import MODE_TITLES, _pct, bar_chart, summarize, table_rows
 from langservo.pipeline.results import AttemptLog, write_json_atomic
-from langservo.suite import TaskRow, load_tasks
+from langservo.tasktable import TaskRow, load_tasks
 
 SEED_DIR_PREFIX = "seed-"
 MAX_SEEDS = 100

@@ -16,7 +16,7 @@ from importlib import resources
 from typing import Any, Protocol
 
 from langservo.planning.plan import Plan
-from langservo.suite import TaskRow, get_task, load_tasks
+from langservo.tasktable import TaskRow, get_task, load_tasks
 
 
 class Planner(Protocol):

@@ -2,7 +2,7 @@
 
 The rule planner names no task; it looks up the object's *kind* from the words of its noun phrase
 and takes the constraints from the kind. The defaults follow the labelling of the task table
-(`langservo/suite/paper_tasks.csv`):
+(`langservo/tasktable/paper_tasks.csv`):
 
 =============  ===============================  ===========  ==============  ===========  ========
 kind           examples                         grasp        carry (grasp)   pour (grasp)  oriented

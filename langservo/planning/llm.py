@@ -37,7 +37,7 @@ import numpy as np
 from langservo.geometry.spec import CONSTRAINT_KINDS
 from langservo.planning.plan import CONTEXT_PRIMITIVES, Plan, PlanValidationError, check_instruction
 from langservo.planning.rules import RulePlanner
-from langservo.suite import CONTEXTS
+from langservo.tasktable import CONTEXTS
 
 log = logging.getLogger(__name__)
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from langservo.geometry.spec import CONSTRAINT_KINDS, ConstraintSpec
-from langservo.suite import CONTEXTS, TaskRow
+from langservo.tasktable import CONTEXTS, TaskRow
 
 INTERACTIONS: tuple[str, ...] = ("object-gripper", "object-object")
 

@@ -70,7 +70,7 @@ class ServoNode:
 
     # --- set-up ---------------------------------------------------------------------------------
     def _perception(self) -> Any:
-        from langservo.pipeline.frontends import PerceptionFactory
+        from langservo.pipeline.perception_setup import PerceptionFactory
 
         factory = PerceptionFactory(self.cfg.perception, self.cfg.model_dir or None, threads=self.cfg.threads or None)
         return factory.prepare().for_env(self.env)
@@ -212,7 +212,7 @@ class ServoNode:
         if r.error is not None:
             self._error_pub.publish(msgs.array_msg(np.asarray(r.error), event.stage))
         if self._overlay_pub.get_num_connections() > 0:
-            from langservo.pipeline.video import overlay_frame
+            from langservo.pipeline.overlay import overlay_frame
 
             self._overlay_pub.publish(msgs.image_msg(overlay_frame(event), rospy.Time.now(), self.cfg.command_frame))
 

@@ -30,7 +30,7 @@ from langservo.sim import panda, primitives
 from langservo.sim.objects import ObjectSpec, PartSpec, catalogue
 from langservo.sim.primitives import PrimitiveResult
 from langservo.sim.views import look_at_object
-from langservo.suite import TaskRow, get_task
+from langservo.tasktable import TaskRow, get_task
 
 if TYPE_CHECKING:
     from langservo.sim.world import Observation, SceneObject, SimWorld

@@ -115,7 +115,7 @@ def _export_only(config) -> int:
 
 def suite_prompts() -> list[str]:
     """The task table's prompts (so a from-scratch tokenizer covers every phrase the suite will use)."""
-    from langservo.suite import load_tasks
+    from langservo.tasktable import load_tasks
 
     out: list[str] = []
     for t in load_tasks():

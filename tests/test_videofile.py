@@ -2,7 +2,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from langservo.pipeline.recording import VideoRecorder
+from langservo.pipeline.videofile import VideoRecorder
 
 
 @pytest.mark.parametrize("suffix", [".mp4", ".gif"])

@@ -1,6 +1,6 @@
 """The suite runner: the paper's 46 targets, three attempts each, scored like the paper.
 
-    from langservo.pipeline.suite import SuiteConfig, run_suite
+    from langservo.pipeline.suite_runner import SuiteConfig, run_suite
     summary = run_suite(SuiteConfig(perceptions=("oracle",), out_dir=Path("out")))
 
 Each finished attempt is appended (one fsynced line) to `out_dir/results.jsonl` (`AttemptLog`), so
@@ -26,13 +26,13 @@ import numpy as np
 
 from langservo.hardware import cpu_name
 from langservo.pipeline.environment import SimTaskEnvironment, environment_facts, make_sim_world
-from langservo.pipeline.frontends import PERCEPTION_MODES, PerceptionFactory, PerceptionSetupError
+from langservo.pipeline.perception_setup import PERCEPTION_MODES, PerceptionFactory, PerceptionSetupError
 from langservo.pipeline.report import write_report
 from langservo.pipeline.results import LOG_NAME, AttemptLog, write_log
 from langservo.pipeline.runfolder import RunFolder, RunSettings
 from langservo.pipeline.runner import TaskResult, TaskRunConfig, run_task
 from langservo.pipeline.scoring import attempts_needed
-from langservo.suite import TaskRow, get_task, load_tasks
+from langservo.tasktable import TaskRow, get_task, load_tasks
 
 PLANNERS: tuple[str, ...] = ("rules", "table", "llm")
 
@@ -156,8 +156,8 @@ def _check_settings(folder: RunFolder, config: SuiteConfig, log: AttemptLog, met
 
 def _run_attempts(config: SuiteConfig, attempts_log: AttemptLog, meta: dict[str, Any],
                   log: Callable[[str], None], world: Any) -> dict[str, Any]:
-    from langservo.pipeline.recording import VideoRecorder
-    from langservo.pipeline.video import overlay_frame
+    from langservo.pipeline.videofile import VideoRecorder
+    from langservo.pipeline.overlay import overlay_frame
 
     out = Path(config.out_dir)
     factories = {m: config.factory(m).prepare() for m in config.perceptions}

@@ -1,6 +1,6 @@
 import pytest
 
-from langservo.suite import CONTEXTS, get_task, load_tasks
+from langservo.tasktable import CONTEXTS, get_task, load_tasks
 
 
 def test_table_has_the_papers_46_targets():
