@@ -20,13 +20,13 @@ def test_parser_builds():
 
 
 def test_registering_the_commands_imports_no_heavy_library():
-    # Every `langservo` call builds the whole parser: it must not pay for torch, transformers or
-    # PyBullet (seconds; they load when a command runs). OpenCV (~40 ms, via geometry) may load.
+    # Every `langservo` call builds the whole parser: torch, transformers, PyBullet, OpenCV and
+    # matplotlib load when a command runs, not for `--help`.
     import subprocess
     import sys
 
     code = ("import sys; from langservo.cli import build_parser; build_parser(); "
-            "heavy = [m for m in ('torch', 'transformers', 'pybullet') if m in sys.modules]; "
+            "heavy = [m for m in ('torch', 'transformers', 'pybullet', 'cv2', 'matplotlib') if m in sys.modules]; "
             "assert not heavy, heavy")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr

@@ -3,53 +3,47 @@
     from langservo.control import UIBVS, UIBVSConfig, WaypointServo, ServoResult, StepRecord
     result = UIBVS(UIBVSConfig()).run(robot, measure, tolerance, on_step=None)
 
-No dependency on the simulator: the controllers talk to `langservo.robot.Robot` only.
+No dependency on the simulator: the controllers talk to `langservo.robot.Robot` only. The names load
+on first access (see `langservo.lazy`), so `plot_history` imports matplotlib only when it is used.
 """
 
-from langservo.control.camera import CameraIntrinsics
-from langservo.control.config import AdaptiveGain, IBVSConfig, NoiseHandling, UIBVSConfig, ViewKeeping, WaypointConfig
-from langservo.control.ibvs import CalibratedIBVS
-from langservo.control.interaction import (
-    line_interaction_matrix,
-    line_parameters,
-    pixel_points_interaction_matrix,
-    plane_through_line,
-    point_interaction_matrix,
-)
-from langservo.control.jacobian import broyden_update, condition_number, damped_pinv
-from langservo.control.types import ServoResult, ServoStatus, StepRecord
-from langservo.control.uibvs import UIBVS, WaypointServo
-from langservo.control.view import ImageWindow
+from __future__ import annotations
 
-__all__ = [
-    "AdaptiveGain",
-    "CalibratedIBVS",
-    "CameraIntrinsics",
-    "IBVSConfig",
-    "ImageWindow",
-    "NoiseHandling",
-    "ServoResult",
-    "ServoStatus",
-    "StepRecord",
-    "UIBVS",
-    "UIBVSConfig",
-    "ViewKeeping",
-    "WaypointConfig",
-    "WaypointServo",
-    "broyden_update",
-    "condition_number",
-    "damped_pinv",
-    "line_interaction_matrix",
-    "line_parameters",
-    "pixel_points_interaction_matrix",
-    "plane_through_line",
-    "plot_history",
-    "point_interaction_matrix",
-]
+from typing import TYPE_CHECKING
 
+from langservo.lazy import lazy_exports
 
-def plot_history(*args, **kwargs):  # noqa: D103 - thin lazy wrapper, see langservo.control.plot
-    """Plot a servo history to PNG; imported lazily so `langservo.control` does not import matplotlib."""
-    from langservo.control.plot import plot_history as _plot
+_EXPORTS: dict[str, str] = {
+    "CameraIntrinsics": "camera",
+    "AdaptiveGain": "config", "IBVSConfig": "config", "NoiseHandling": "config", "UIBVSConfig": "config",
+    "ViewKeeping": "config", "WaypointConfig": "config",
+    "CalibratedIBVS": "ibvs",
+    "line_interaction_matrix": "interaction", "line_parameters": "interaction",
+    "pixel_points_interaction_matrix": "interaction", "plane_through_line": "interaction",
+    "point_interaction_matrix": "interaction",
+    "broyden_update": "jacobian", "condition_number": "jacobian", "damped_pinv": "jacobian",
+    "plot_history": "plot",
+    "ServoResult": "types", "ServoStatus": "types", "StepRecord": "types",
+    "UIBVS": "uibvs", "WaypointServo": "uibvs",
+    "ImageWindow": "view",
+}
+__all__ = sorted(_EXPORTS)
 
-    return _plot(*args, **kwargs)
+if TYPE_CHECKING:
+    from .camera import CameraIntrinsics
+    from .config import AdaptiveGain, IBVSConfig, NoiseHandling, UIBVSConfig, ViewKeeping, WaypointConfig
+    from .ibvs import CalibratedIBVS
+    from .interaction import (
+        line_interaction_matrix,
+        line_parameters,
+        pixel_points_interaction_matrix,
+        plane_through_line,
+        point_interaction_matrix,
+    )
+    from .jacobian import broyden_update, condition_number, damped_pinv
+    from .plot import plot_history
+    from .types import ServoResult, ServoStatus, StepRecord
+    from .uibvs import UIBVS, WaypointServo
+    from .view import ImageWindow
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -9,25 +9,34 @@
 - `BackgroundPerception`: any of the segmenters above it (model, oracle) run slowly in the background (a
   worker thread or a simulated latency, `latency`), KLT tracking in between, each result brought forward to
   the current frame (`background`).
+
+The names load on first access (see `langservo.lazy`).
 """
 
-from langservo.perception.background import BackgroundConfig, BackgroundPerception
-from langservo.perception.base import Perception, MaskLookup
-from langservo.perception.classical import TrackingConfig, TrackingPerception
-from langservo.perception.model import ModelPerception
-from langservo.perception.oracle import OraclePerception
-from langservo.perception.sides import SideFilterConfig
-from langservo.perception.upright import UprightConfig
+from __future__ import annotations
 
-__all__ = [
-    "BackgroundConfig",
-    "BackgroundPerception",
-    "MaskLookup",
-    "ModelPerception",
-    "OraclePerception",
-    "Perception",
-    "SideFilterConfig",
-    "TrackingConfig",
-    "TrackingPerception",
-    "UprightConfig",
-]
+from typing import TYPE_CHECKING
+
+from langservo.lazy import lazy_exports
+
+_EXPORTS: dict[str, str] = {
+    "BackgroundConfig": "background", "BackgroundPerception": "background",
+    "MaskLookup": "base", "Perception": "base",
+    "TrackingConfig": "classical", "TrackingPerception": "classical",
+    "ModelPerception": "model",
+    "OraclePerception": "oracle",
+    "SideFilterConfig": "sides",
+    "UprightConfig": "upright",
+}
+__all__ = sorted(_EXPORTS)
+
+if TYPE_CHECKING:
+    from .background import BackgroundConfig, BackgroundPerception
+    from .base import MaskLookup, Perception
+    from .classical import TrackingConfig, TrackingPerception
+    from .model import ModelPerception
+    from .oracle import OraclePerception
+    from .sides import SideFilterConfig
+    from .upright import UprightConfig
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -4,34 +4,36 @@
     plan = RulePlanner().plan("put the lemon in the bowl")        # offline, the default
     plan = LLMPlanner.from_options(model="gpt-4o").plan(text, image)  # the paper's GPT-4o baseline
     report = plan_eval(RulePlanner())                              # accuracy against the task table
+
+The names load on first access (see `langservo.lazy`).
 """
 
-from langservo.planning.evaluation import PlanEvalReport, PlanScore, RowScore, load_reworded, plan_eval, plan_matches
-from langservo.planning.kinds import DEFAULT_KINDS, KindTable, ObjectKind, UnknownObjectError
-from langservo.planning.llm import (
-    LLMAnswerError,
-    LLMConfigError,
-    LLMError,
-    LLMPlanner,
-    LLMRequestError,
-    LLMSettings,
-)
-from langservo.planning.plan import CONTEXT_PRIMITIVES, PRIMITIVES, Plan, PlanValidationError, Prompts
-from langservo.planning.rules import InstructionError, ParsedInstruction, RulePlanner, parse_instruction
+from __future__ import annotations
 
-__all__ = [
-    "CONTEXT_PRIMITIVES", "DEFAULT_KINDS", "PRIMITIVES",
-    "InstructionError", "KindTable", "LLMAnswerError", "LLMConfigError", "LLMError", "LLMPlanner",
-    "LLMRequestError", "LLMSettings", "ObjectKind", "ParsedInstruction", "Plan", "PlanEvalReport",
-    "PlanScore", "PlanValidationError", "Prompts", "RowScore", "RulePlanner", "UnknownObjectError",
-    "load_reworded", "make_planner", "parse_instruction", "plan_eval", "plan_matches",
-]
+from typing import TYPE_CHECKING
 
+from langservo.lazy import lazy_exports
 
-def make_planner(name: str = "rules", **options):  # noqa: ANN001, ANN201 - thin convenience
-    """"rules" -> RulePlanner(); "llm" -> LLMPlanner.from_options(**options) (fallback=, model=, ...)."""
-    if name == "rules":
-        return RulePlanner(**options)
-    if name == "llm":
-        return LLMPlanner.from_options(**options)
-    raise ValueError(f"unknown planner {name!r}; expected 'rules' or 'llm'")
+_EXPORTS: dict[str, str] = {
+    "PlanEvalReport": "evaluation", "PlanScore": "evaluation", "RowScore": "evaluation",
+    "load_reworded": "evaluation", "plan_eval": "evaluation", "plan_matches": "evaluation",
+    "make_planner": "factory",
+    "DEFAULT_KINDS": "kinds", "KindTable": "kinds", "ObjectKind": "kinds", "UnknownObjectError": "kinds",
+    "LLMAnswerError": "llm", "LLMConfigError": "llm", "LLMError": "llm", "LLMPlanner": "llm",
+    "LLMRequestError": "llm", "LLMSettings": "llm",
+    "CONTEXT_PRIMITIVES": "plan", "PRIMITIVES": "plan", "Plan": "plan", "PlanValidationError": "plan",
+    "Prompts": "plan",
+    "InstructionError": "rules", "ParsedInstruction": "rules", "RulePlanner": "rules",
+    "parse_instruction": "rules",
+}
+__all__ = sorted(_EXPORTS)
+
+if TYPE_CHECKING:
+    from .evaluation import PlanEvalReport, PlanScore, RowScore, load_reworded, plan_eval, plan_matches
+    from .factory import make_planner
+    from .kinds import DEFAULT_KINDS, KindTable, ObjectKind, UnknownObjectError
+    from .llm import LLMAnswerError, LLMConfigError, LLMError, LLMPlanner, LLMRequestError, LLMSettings
+    from .plan import CONTEXT_PRIMITIVES, PRIMITIVES, Plan, PlanValidationError, Prompts
+    from .rules import InstructionError, ParsedInstruction, RulePlanner, parse_instruction
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -66,24 +66,27 @@ Modules: `config` (SimConfig, SimRobotConfig), `camera`, `objects` (catalogue), 
 `world` (SimWorld), `tasks` (TaskScene, success checks), `primitives` (grasp/place/pull/pour).
 """
 
-from langservo.sim.camera import CameraConfig
-from langservo.sim.config import SimConfig, SimRobotConfig
-from langservo.sim.objects import Catalogue, ObjectSpec, PartSpec, catalogue
-from langservo.sim.robot import Pose, SimRobot
-from langservo.sim.world import Observation, Referent, SceneObject, SimWorld
+from __future__ import annotations
 
-__all__ = [
-    "CameraConfig",
-    "Catalogue",
-    "ObjectSpec",
-    "Observation",
-    "PartSpec",
-    "Pose",
-    "Referent",
-    "SceneObject",
-    "SimConfig",
-    "SimRobot",
-    "SimRobotConfig",
-    "SimWorld",
-    "catalogue",
-]
+from typing import TYPE_CHECKING
+
+from langservo.lazy import lazy_exports
+
+# The names load on first access (see `langservo.lazy`): `import langservo.sim` does not import pybullet.
+_EXPORTS: dict[str, str] = {
+    "CameraConfig": "camera",
+    "SimConfig": "config", "SimRobotConfig": "config",
+    "Catalogue": "objects", "ObjectSpec": "objects", "PartSpec": "objects", "catalogue": "objects",
+    "Pose": "robot", "SimRobot": "robot",
+    "Observation": "world", "Referent": "world", "SceneObject": "world", "SimWorld": "world",
+}
+__all__ = sorted(_EXPORTS)
+
+if TYPE_CHECKING:
+    from .camera import CameraConfig
+    from .config import SimConfig, SimRobotConfig
+    from .objects import Catalogue, ObjectSpec, PartSpec, catalogue
+    from .robot import Pose, SimRobot
+    from .world import Observation, Referent, SceneObject, SimWorld
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
