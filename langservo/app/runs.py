@@ -15,8 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from langservo.pixels import REFERENCE_WIDTH
+
 PERCEPTIONS: tuple[str, ...] = ("oracle", "model", "classical")
-IMAGE_SIZES: tuple[int, ...] = (128, 224, 336)
+IMAGE_SIZES: tuple[int, ...] = (128, 224, REFERENCE_WIDTH)
 
 
 class RunCancelled(Exception):

@@ -14,11 +14,12 @@ import numpy as np
 
 from langservo.control.camera import CameraIntrinsics, rotation_from_rotvec
 from langservo.control.plant import FreeFlyingCameraPlant, PlanarArmPlant, default_goal
+from langservo.pixels import REFERENCE_WIDTH
 
 
 @dataclass(frozen=True)
 class SegmentStartConfig:
-    image_size: int = 336
+    image_size: int = REFERENCE_WIDTH
     fov_deg: float = 60.0
     max_rotation_deg: float = 40.0
     max_offset: float = 0.30
@@ -101,7 +102,7 @@ class FourPointStartConfig:
     `max_rotation_deg` per axis (uniform), resampled until every point is in view.
     """
 
-    image_size: int = 336
+    image_size: int = REFERENCE_WIDTH
     focal_px: float = 300.0
     depth: float = 0.5                 # m, goal distance of the square
     side: float = 0.2                  # m, side of the square (120 px at the goal)

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from langservo.data.sample import ReferringSample
+from langservo.pixels import REFERENCE_WIDTH
 
 CLIP_MEAN: tuple[float, float, float] = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD: tuple[float, float, float] = (0.26862954, 0.26130258, 0.27577711)
@@ -79,7 +80,7 @@ class TransformConfig:
     jitter: max relative brightness/contrast change (training only; 0 disables).
     """
 
-    image_size: int = 336
+    image_size: int = REFERENCE_WIDTH
     flip_prob: float = 0.5
     jitter: float = 0.2
     mean: tuple[float, float, float] = CLIP_MEAN

@@ -15,6 +15,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from langservo.pixels import REFERENCE_WIDTH
+
 # The paper's first pick-and-place row, from a start the built-in model succeeds from on this machine
 # (seed 1, top view). It is a showcase, not a measure: of seeds 0-3 the current model succeeds from 1
 # and 3 (0 loses the bowl in the place stage, 2 does not find the strawberry), while the suite's random
@@ -394,7 +396,8 @@ def _common(p: argparse.ArgumentParser, default_perception: str | None, default_
                    help="torch CPU threads for the model (default: half the cores; more threads than free "
                         "cores make torch much slower on a shared machine)")
     p.add_argument("--seed", type=int, default=default_seed, help=f"scene and start-pose seed (default {default_seed})")
-    p.add_argument("--image-size", type=_image_size, default=336, metavar="N", help="camera image side in px (default 336)")
+    p.add_argument("--image-size", type=_image_size, default=REFERENCE_WIDTH, metavar="N",
+                   help=f"camera image side in px (default {REFERENCE_WIDTH})")
     p.add_argument("--perception-latency", type=_latency, metavar="SECONDS",
                    help="the segmenter's latency in simulated seconds: with --async its result for a frame arrives "
                         "this much later; without, the robot stands still this long each frame (default none)")

@@ -7,8 +7,9 @@ import numpy as np
 
 from langservo.geometry import draw_constraints
 from langservo.pipeline.runner import StepEvent
+from langservo.pixels import REFERENCE_WIDTH
 
-MIN_VIDEO_SIDE = 336  # small test cameras are upscaled so the overlay text stays readable
+MIN_VIDEO_SIDE = REFERENCE_WIDTH  # smaller cameras are upscaled to it so the overlay text stays readable
 
 
 def overlay_frame(event: StepEvent, threshold: float = 0.5) -> np.ndarray:

@@ -32,6 +32,7 @@ from langservo.pipeline.results import LOG_NAME, AttemptLog, write_log
 from langservo.pipeline.runfolder import RunFolder, RunSettings
 from langservo.pipeline.runner import TaskResult, TaskRunConfig, run_task
 from langservo.pipeline.scoring import attempts_needed
+from langservo.pixels import REFERENCE_WIDTH
 from langservo.tasktable import TaskRow, get_task, load_tasks
 
 PLANNERS: tuple[str, ...] = ("rules", "table", "llm")
@@ -48,7 +49,7 @@ class SuiteConfig:
     seed: int = 0
     out_dir: Path = Path("docs/results/runs")
     video: bool = False
-    image_size: int = 336
+    image_size: int = REFERENCE_WIDTH
     model_dir: str | None = None
     dtype: str = "fp32"
     planner: str = "rules"

@@ -18,6 +18,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from langservo.pixels import REFERENCE_WIDTH
+
 from .config import CLIP_MEAN, CLIP_STD
 from .mini_u2net import MiniU2Net
 from .openai_clip import VIT_B16_ARCH, CLIPArch, OpenAICLIP, ResidualAttentionBlock
@@ -42,7 +44,7 @@ class AuthorsConfig:
     extract_layers: tuple[int, ...] = (2, 5, 8)
     n_channels: int = 64
     mid_channels: int = 16
-    image_size: int = 336
+    image_size: int = REFERENCE_WIDTH
     image_mean: tuple[float, float, float] = CLIP_MEAN
     image_std: tuple[float, float, float] = CLIP_STD
     max_text_length: int = 77

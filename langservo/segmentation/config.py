@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from langservo.atomic import write_text_atomic
+from langservo.pixels import REFERENCE_WIDTH
 
 DEFAULT_BACKBONE = "openai/clip-vit-base-patch16"
 
@@ -93,7 +94,7 @@ class CLIPU2NetConfig:
     backbone: str = DEFAULT_BACKBONE
     clip_config: dict[str, Any] | None = None
     tokenizer: str | None = None
-    image_size: int = 336
+    image_size: int = REFERENCE_WIDTH
     fusion_dim: int = 64
     fusion_layers: int = 8
     fusion_heads: int = 8
