@@ -52,6 +52,16 @@ def test_unknown_perception_mode():
         PerceptionFactory("telepathy")
 
 
+def test_suite_writes_into_the_git_ignored_runs_folder_by_default():
+    from langservo.cli import build_parser
+    from langservo.pipeline.suite_runner import SuiteConfig
+
+    out = Path(build_parser().parse_args(["suite"]).out)
+    assert out == SuiteConfig().out_dir and out.parts[0] == "runs"
+    ignored = (Path(__file__).parents[1] / ".gitignore").read_text(encoding="utf-8").split()
+    assert "/runs/" in ignored
+
+
 def test_task_row_for_text_and_plan():
     from langservo.planning import RulePlanner
 

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from langservo.pipeline.runfolder import DEFAULT_SUITE_OUT
 from langservo.pixels import REFERENCE_WIDTH
 
 # The paper's first pick-and-place row, from a start the built-in model succeeds from on this machine
@@ -455,8 +456,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="perception mode; repeat for several (default oracle)")
     u.add_argument("--tasks", action="append", metavar="IDS", help="task ids, comma separated (default all 46)")
     u.add_argument("--attempts", type=int, default=3, help="attempts per target, 1..3 (default 3)")
-    u.add_argument("--out", metavar="DIR", default=str(Path("docs") / "results" / "runs" / "latest"),
-                   help="output folder (default docs/results/runs/latest)")
+    u.add_argument("--out", metavar="DIR", default=str(DEFAULT_SUITE_OUT),
+                   help=f"output folder (default {DEFAULT_SUITE_OUT}, git-ignored)")
     u.add_argument("--video", action="store_true", help="write a video per attempt under OUT/videos/")
     u.add_argument("--workers", type=int, default=1, metavar="N",
                    help="processes, each over an interleaved share of the targets (default 1; rerun with the "

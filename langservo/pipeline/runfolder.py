@@ -24,6 +24,9 @@ from typing import Any
 from langservo.atomic import write_json_atomic
 from langservo.pipeline.results import RunFolderError
 
+# Suite runs go to the git-ignored runs/ by default: only the runs behind the committed table are
+# copied into docs/results/runs, so a clone does not carry every run made.
+DEFAULT_SUITE_OUT = Path("runs") / "suite" / "latest"
 LOCK_NAME = ".lock"
 SETTINGS_NAME = "run.json"
 _PACKAGE = Path(__file__).resolve().parents[1]  # langservo/

@@ -29,7 +29,7 @@ from langservo.pipeline.environment import SimTaskEnvironment, environment_facts
 from langservo.pipeline.perception_setup import PERCEPTION_MODES, PerceptionFactory, PerceptionSetupError
 from langservo.pipeline.report import write_report
 from langservo.pipeline.results import LOG_NAME, AttemptLog, write_log
-from langservo.pipeline.runfolder import RunFolder, RunSettings
+from langservo.pipeline.runfolder import DEFAULT_SUITE_OUT, RunFolder, RunSettings
 from langservo.pipeline.runner import TaskResult, TaskRunConfig, run_task
 from langservo.pipeline.scoring import attempts_needed
 from langservo.pixels import REFERENCE_WIDTH
@@ -47,7 +47,7 @@ class SuiteConfig:
     tasks: tuple[str, ...] = ()  # ids; empty = all 46
     attempts: int = 3
     seed: int = 0
-    out_dir: Path = Path("docs/results/runs")
+    out_dir: Path = DEFAULT_SUITE_OUT
     video: bool = False
     image_size: int = REFERENCE_WIDTH
     model_dir: str | None = None
