@@ -155,11 +155,9 @@ class UIBVSConfig:
     stall_steps: int = 40
     stall_ratio: float = 0.9
     # Divergence: True re-explores the Jacobian as for a stall (within `max_reestimations`) before
-    # ending as "diverged". An exploration can give a column of the wrong sign (oracle's lemon to bowl:
-    # +2174 px/m for vy while the error moved the other way; a target whose visible part changes while
-    # exploring would do it), and Broyden's rank-one updates shrink it too slowly to stop the error
-    # growing.
-    # False: end at once, as before.
+    # ending as "diverged". An exploration can give a column of the wrong sign (a target whose visible
+    # part changes while exploring), and Broyden's rank-one updates shrink it too slowly to stop the
+    # error growing. False: end at once.
     reexplore_on_divergence: bool = True
     # Occlusion: while the caller says the target is hidden (run(..., occluded=...)), servo on the error
     # predicted from the last measurement and the Jacobian, e = e_k + J (q - q_k), for at most this
@@ -171,7 +169,7 @@ class UIBVSConfig:
     # same view (in simulation, the same image). False: hold still, as a plain servo loop does.
     coast_lost: bool = False
     # Measurement noise: its estimate filters the error, damps Broyden and lets a run settle at the noise
-    # floor (see NoiseHandling). None: every frame taken as exact, as before.
+    # floor (see NoiseHandling). None: every frame taken as exact.
     noise: NoiseHandling | None = NoiseHandling()
     # Used when run(..., view=ImageWindow(...)) says which error rows are image coordinates.
     view: ViewKeeping = ViewKeeping()

@@ -2,10 +2,9 @@
 
 An eye-in-hand camera rolls with the wrist: to grasp the drawer's horizontal handle the fingers close
 vertically, so the camera sees the closet turned by 90 degrees. The built-in compact model then takes the
-(now horizontal-looking) door handles for "the drawer handle": on the drawer row's three suite starts of
-seed 0 its mask had IoU 0.26, 0.35 and 0.71 with the drawer handle; turned upright first, 0.80, 0.90 and 0.94.
-CLIP itself learned from mostly upright photographs, so the paper's backbone likely prefers them as well (not
-measured here: no CLIP weights can be had offline).
+(now horizontal-looking) door handles for "the drawer handle"; shown the frame upright, it finds the
+drawer handle. CLIP itself learned from mostly upright photographs, so the paper's backbone likely prefers
+them as well.
 
 The arm knows which way is up in its camera image from its joint angles and the camera's mounting (no
 calibration of intrinsics or hand-eye translation is needed: only the rough mount rotation). An

@@ -18,10 +18,9 @@ from typing import Any
 from langservo.pipeline.runfolder import DEFAULT_SUITE_OUT
 from langservo.pixels import REFERENCE_WIDTH
 
-# The paper's first pick-and-place row, from a start the built-in model succeeds from on this machine
-# (seed 1, top view). It is a showcase, not a measure: of seeds 0-3 the current model succeeds from 1
-# and 3 (0 loses the bowl in the place stage, 2 does not find the strawberry), while the suite's random
-# starts give the row's rate (docs/results/suite.md). Choose the start with --seed / --view.
+# The paper's first pick-and-place row from one fixed start (seed 1, top view): a showcase, not a
+# measure; the suite's random starts give the row's rate (docs/results/suite.md). Choose the start
+# with --seed / --view.
 DEMO_TASK = "put the strawberry in the bowl"
 DEMO_SEED = 1
 DEFAULT_SERVO_OUT = Path("runs") / "servo"
@@ -392,7 +391,8 @@ def _common(p: argparse.ArgumentParser, default_perception: str | None, default_
                        help=f"saliency from CLIPU2Net, ground-truth masks, or KLT tracking (default {default_perception})")
     p.add_argument("--model", metavar="DIR", help="CLIPU2Net checkpoint folder (default: the built-in model)")
     p.add_argument("--dtype", choices=("bf16", "fp32"), default="fp32",
-                   help="model inference precision (default fp32: the compact built-in model ran 0.85x slower under bf16 autocast here)")
+                   help="model inference precision (default fp32: bf16 autocast does not speed the compact built-in "
+                        "model up on a CPU)")
     p.add_argument("--threads", type=int, metavar="N",
                    help="torch CPU threads for the model (default: half the cores; more threads than free "
                         "cores make torch much slower on a shared machine)")

@@ -53,8 +53,8 @@ def _scaled(f, s: int, cls):  # noqa: ANN001, ANN202 - SaliencyFeatures in, Sali
 class SideBySide:
     """Video frames of `overlay_frame` with a third-person view of the arm to their right.
 
-    The overview (`langservo.sim.overview`, a TinyRenderer frame of the whole arm: ~0.1 s at 336 px
-    here) is rendered at the overlay's height, once per control iteration.
+    The overview (`langservo.sim.overview`, a TinyRenderer frame of the whole arm) is rendered at the
+    overlay's height, once per control iteration.
     """
 
     def __init__(self, world, threshold: float = 0.5) -> None:  # noqa: ANN001 - a SimWorld

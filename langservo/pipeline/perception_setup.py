@@ -34,8 +34,7 @@ def default_threads() -> int:
     """Torch CPU threads for servoing: half the cores, at least 1.
 
     The servo loop is sequential (physics, render, perception); on a shared machine torch's default
-    of one thread per core makes its OpenMP workers spin against other processes. Measured on this
-    2-core machine under load ~6: built-in model 0.2 s per frame with 1 thread, 6-9 s with 2.
+    of one thread per core makes its OpenMP workers spin against other processes.
     """
     import os
 

@@ -162,9 +162,8 @@ def _run_attempts(config: SuiteConfig, attempts_log: AttemptLog, meta: dict[str,
 
     out = Path(config.out_dir)
     factories = {m: config.factory(m).prepare() for m in config.perceptions}
-    # Without a caller's world, every attempt gets a new simulator (about 30 ms): pybullet's state
-    # carries history (body ids, contact caches), so in a reused world an attempt's outcome depended on
-    # the rows run before it, and rerunning one row did not reproduce it.
+    # Without a caller's world, every attempt gets a new simulator: pybullet's state carries history
+    # (body ids, contact caches), and an attempt's outcome must not depend on the rows run before it.
     own_world = world is None
     world = world or make_sim_world(config.image_size, config.seed)
     used = False  # has the world run an attempt yet?

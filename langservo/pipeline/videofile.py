@@ -18,8 +18,8 @@ VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".gif")
 class VideoRecorder:
     """Collects RGB frames and writes them once, atomically, as MP4 or GIF (by file suffix).
 
-    Frames are kept in memory: a 336 px servo run of a few hundred steps is tens of MB, and
-    writing once means an interrupted run never leaves a truncated video behind.
+    Frames are kept in memory (a servo run of a few hundred frames is tens of MB), and writing once
+    means an interrupted run never leaves a truncated video behind.
     """
 
     path: Path
