@@ -10,7 +10,7 @@ import pytest
 
 from langservo.cli import main
 from langservo.pipeline import commands
-from langservo.pipeline.frontends import PerceptionFactory, PerceptionSetupError, load_predictor
+from langservo.pipeline.perception_setup import PerceptionFactory, PerceptionSetupError, load_predictor
 
 
 def _no_world(*args, **kwargs):
@@ -50,6 +50,16 @@ def test_folder_without_config_is_refused(tmp_path):
 def test_unknown_perception_mode():
     with pytest.raises(PerceptionSetupError, match="unknown perception"):
         PerceptionFactory("telepathy")
+
+
+def test_suite_writes_into_the_git_ignored_runs_folder_by_default():
+    from langservo.cli import build_parser
+    from langservo.pipeline.suite_runner import SuiteConfig
+
+    out = Path(build_parser().parse_args(["suite"]).out)
+    assert out == SuiteConfig().out_dir and out.parts[0] == "runs"
+    ignored = (Path(__file__).parents[1] / ".gitignore").read_text(encoding="utf-8").split()
+    assert "/runs/" in ignored
 
 
 def test_task_row_for_text_and_plan():
@@ -128,9 +138,9 @@ def test_servo_outputs_are_checked_before_the_robot_moves(tmp_path, capsys, no_s
 
 def test_ctrl_c_during_a_stage_leaves_a_valid_log_marked_interrupted(tmp_path, capsys, monkeypatch):
     pytest.importorskip("pybullet")
-    import langservo.pipeline.video as video
+    import langservo.pipeline.overlay as overlay
 
-    real, calls = video.overlay_frame, []
+    real, calls = overlay.overlay_frame, []
 
     def overlay_then_interrupt(ev, *rest):
         calls.append(ev.stage)
@@ -138,7 +148,7 @@ def test_ctrl_c_during_a_stage_leaves_a_valid_log_marked_interrupted(tmp_path, c
             raise KeyboardInterrupt
         return real(ev, *rest)
 
-    monkeypatch.setattr(video, "overlay_frame", overlay_then_interrupt)
+    monkeypatch.setattr(overlay, "overlay_frame", overlay_then_interrupt)
     out = tmp_path / "run"
     code = main(["servo", "--task", "grasp the apple", "--perception", "oracle", "--image-size", "128",
                  "--view", "top", "--out", str(out)])

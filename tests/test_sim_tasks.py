@@ -14,7 +14,7 @@ from langservo.sim import SimConfig, SimRobotConfig, SimWorld, panda, primitives
 from langservo.sim.pose import Pose
 from langservo.sim.scripted import align_carried, align_gripper
 from langservo.sim.tasks import reset_task
-from langservo.suite import load_tasks
+from langservo.tasktable import load_tasks
 
 
 def make_world(size: int = 64, **robot) -> SimWorld:

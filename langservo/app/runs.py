@@ -15,8 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from langservo.pixels import REFERENCE_WIDTH
+
 PERCEPTIONS: tuple[str, ...] = ("oracle", "model", "classical")
-IMAGE_SIZES: tuple[int, ...] = (128, 224, 336)
+IMAGE_SIZES: tuple[int, ...] = (128, 224, REFERENCE_WIDTH)
 
 
 class RunCancelled(Exception):
@@ -25,7 +27,7 @@ class RunCancelled(Exception):
 
 def suite_choices() -> list[str]:
     """'id: task text' for each of the suite's 46 tasks."""
-    from langservo.suite import load_tasks
+    from langservo.tasktable import load_tasks
 
     return [f"{r.id}: {r.task_text}" for r in load_tasks()]
 
@@ -118,7 +120,7 @@ class RunJob:
 
     def _run(self) -> None:
         from langservo.pipeline.commands import prepare_servo, run_servo
-        from langservo.pipeline.frontends import PerceptionSetupError
+        from langservo.pipeline.perception_setup import PerceptionSetupError
 
         args = self.options.args()
         try:

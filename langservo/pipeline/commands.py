@@ -15,10 +15,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-# The paper's first pick-and-place row, from a start the built-in model succeeds from on this machine
-# (seed 1, top view). It is a showcase, not a measure: of seeds 0-3 the current model succeeds from 1
-# and 3 (0 loses the bowl in the place stage, 2 does not find the strawberry), while the suite's random
-# starts give the row's rate (docs/results/suite.md). Choose the start with --seed / --view.
+from langservo.pipeline.runfolder import DEFAULT_SUITE_OUT
+from langservo.pixels import REFERENCE_WIDTH
+
+# The paper's first pick-and-place row from one fixed start (seed 1, top view): a showcase, not a
+# measure; the suite's random starts give the row's rate (docs/results/suite.md). Choose the start
+# with --seed / --view.
 DEMO_TASK = "put the strawberry in the bowl"
 DEMO_SEED = 1
 DEFAULT_SERVO_OUT = Path("runs") / "servo"
@@ -33,7 +35,7 @@ def _norm(text: str) -> str:
 def task_row_for(text: str, plan: Any | None = None) -> Any:
     """The suite row whose scene fits `text`: its task text or target named exactly, else the row
     whose prompts (and context) equal the plan's. ValueError saying what is known otherwise."""
-    from langservo.suite import load_tasks
+    from langservo.tasktable import load_tasks
 
     rows = load_tasks()
     key = _norm(text)
@@ -53,7 +55,7 @@ def task_row_for(text: str, plan: Any | None = None) -> Any:
     raise ValueError(
         f"no simulated scene for {text!r}: the simulator builds the scenes of the suite's 46 targets; "
         "name one of them, e.g. " + "; ".join(repr(r.task_text) for r in rows[::9])
-        + " (`langservo suite --help`, langservo/suite/paper_tasks.csv)"
+        + " (`langservo suite --help`, langservo/tasktable/paper_tasks.csv)"
     )
 
 
@@ -83,7 +85,7 @@ def _stage_line(stage: Any) -> str:
 def check_outputs(out_dir: Path, video: Path | None) -> str | None:
     """What is wrong with the output paths (None when they can be written; nothing is created): checked
     before the robot moves, so that a finished run is never lost to an unwritable path."""
-    from langservo.pipeline.recording import VIDEO_SUFFIXES
+    from langservo.pipeline.videofile import VIDEO_SUFFIXES
 
     if out_dir.exists() and not out_dir.is_dir():
         return f"--out {out_dir} is a file, not a folder; give a folder for servo.json, the plots and the video"
@@ -130,7 +132,7 @@ def prepare_servo(args: argparse.Namespace, task_text: str, out_dir: Path | None
                   video: Path | None = None) -> tuple[Any, Any, Any]:
     """(perception factory, planner, scene row) for a run, or ValueError / PerceptionSetupError saying
     what is wrong (the output paths, when given, the model, the task); nothing has moved yet."""
-    from langservo.pipeline.frontends import PerceptionFactory
+    from langservo.pipeline.perception_setup import PerceptionFactory
 
     if out_dir is not None:
         problem = check_outputs(out_dir, video)
@@ -162,7 +164,7 @@ class _Progress:
                  on_frame: Any = None, log: Any = None) -> None:
         self.max_iterations = max_iterations
         self.recorder = recorder
-        self.frames = frames  # pipeline.video.SideBySide, or None without a video
+        self.frames = frames  # pipeline.overlay.SideBySide, or None without a video
         self.write_partial = write_partial  # called with the stages done so far
         self.on_frame = on_frame
         self.log = log or (lambda line: print(line, flush=True))
@@ -203,10 +205,10 @@ def run_servo(args: argparse.Namespace, task_text: str, prepared: tuple[Any, Any
     servo.json is written after every stage and at the end; on Ctrl-C its status is "interrupted"
     with the stage it stopped in named. `log(line)` gets the progress lines (default: print)."""
     from langservo.pipeline.environment import SimTaskEnvironment, make_sim_world
-    from langservo.pipeline.recording import VideoRecorder
+    from langservo.pipeline.videofile import VideoRecorder
     from langservo.pipeline.results import write_json_atomic
     from langservo.pipeline.runner import RunInterrupted, TaskResult, TaskRunConfig, run_task
-    from langservo.pipeline.video import SideBySide
+    from langservo.pipeline.overlay import SideBySide
 
     factory, planner, row = prepared
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -239,7 +241,7 @@ def run_servo(args: argparse.Namespace, task_text: str, prepared: tuple[Any, Any
 
 def servo_once(args: argparse.Namespace, task_text: str, out_dir: Path, video: Path | None) -> tuple[int, dict]:
     """Plan, build the scene, servo, record; returns (exit code, JSON log)."""
-    from langservo.pipeline.frontends import PerceptionSetupError
+    from langservo.pipeline.perception_setup import PerceptionSetupError
 
     try:
         prepared = prepare_servo(args, task_text, out_dir, video)
@@ -282,9 +284,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 # --- suite -----------------------------------------------------------------------------------
 def _cmd_suite(args: argparse.Namespace) -> int:
-    from langservo.pipeline.frontends import PerceptionSetupError
+    from langservo.pipeline.perception_setup import PerceptionSetupError
     from langservo.pipeline.seeds import merge_seed_runs, parse_seeds, seed_dirs
-    from langservo.pipeline.suite import SuiteConfig, merge_runs, planner_row_accuracy
+    from langservo.pipeline.suite_runner import SuiteConfig, merge_runs, planner_row_accuracy
 
     if args.merge:
         try:
@@ -340,7 +342,7 @@ def _cmd_suite(args: argparse.Namespace) -> int:
 
 
 def _run_one_seed(config: Any, workers: int) -> dict[str, Any]:
-    from langservo.pipeline.suite import run_suite, run_suite_parallel
+    from langservo.pipeline.suite_runner import run_suite, run_suite_parallel
 
     if workers > 1:
         return run_suite_parallel(config, workers)
@@ -359,7 +361,7 @@ def _run_seeds(config: Any, seeds: tuple[int, ...], workers: int) -> int:
     import dataclasses
 
     from langservo.pipeline.seeds import seed_dir, write_seeds_report
-    from langservo.pipeline.suite import planner_row_accuracy
+    from langservo.pipeline.suite_runner import planner_row_accuracy
 
     for seed in seeds:
         one = dataclasses.replace(config, seed=seed, out_dir=seed_dir(config.out_dir, seed))
@@ -389,12 +391,14 @@ def _common(p: argparse.ArgumentParser, default_perception: str | None, default_
                        help=f"saliency from CLIPU2Net, ground-truth masks, or KLT tracking (default {default_perception})")
     p.add_argument("--model", metavar="DIR", help="CLIPU2Net checkpoint folder (default: the built-in model)")
     p.add_argument("--dtype", choices=("bf16", "fp32"), default="fp32",
-                   help="model inference precision (default fp32: the compact built-in model ran 0.85x slower under bf16 autocast here)")
+                   help="model inference precision (default fp32: bf16 autocast does not speed the compact built-in "
+                        "model up on a CPU)")
     p.add_argument("--threads", type=int, metavar="N",
                    help="torch CPU threads for the model (default: half the cores; more threads than free "
                         "cores make torch much slower on a shared machine)")
     p.add_argument("--seed", type=int, default=default_seed, help=f"scene and start-pose seed (default {default_seed})")
-    p.add_argument("--image-size", type=_image_size, default=336, metavar="N", help="camera image side in px (default 336)")
+    p.add_argument("--image-size", type=_image_size, default=REFERENCE_WIDTH, metavar="N",
+                   help=f"camera image side in px (default {REFERENCE_WIDTH})")
     p.add_argument("--perception-latency", type=_latency, metavar="SECONDS",
                    help="the segmenter's latency in simulated seconds: with --async its result for a frame arrives "
                         "this much later; without, the robot stands still this long each frame (default none)")
@@ -452,8 +456,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="perception mode; repeat for several (default oracle)")
     u.add_argument("--tasks", action="append", metavar="IDS", help="task ids, comma separated (default all 46)")
     u.add_argument("--attempts", type=int, default=3, help="attempts per target, 1..3 (default 3)")
-    u.add_argument("--out", metavar="DIR", default=str(Path("docs") / "results" / "runs" / "latest"),
-                   help="output folder (default docs/results/runs/latest)")
+    u.add_argument("--out", metavar="DIR", default=str(DEFAULT_SUITE_OUT),
+                   help=f"output folder (default {DEFAULT_SUITE_OUT}, git-ignored)")
     u.add_argument("--video", action="store_true", help="write a video per attempt under OUT/videos/")
     u.add_argument("--workers", type=int, default=1, metavar="N",
                    help="processes, each over an interleaved share of the targets (default 1; rerun with the "

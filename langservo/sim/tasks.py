@@ -33,7 +33,7 @@ from langservo.sim.objects import ObjectSpec, PartSpec, catalogue
 from langservo.sim.physics import joint_info
 from langservo.sim.views import look_at_object
 from langservo.sim.world import Observation, SceneObject, SimWorld
-from langservo.suite import TaskRow, get_task
+from langservo.tasktable import TaskRow, get_task
 
 LIFT_SUCCESS = 0.05  # m
 OPEN_FRACTION = 0.6

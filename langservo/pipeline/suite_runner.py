@@ -1,6 +1,6 @@
 """The suite runner: the paper's 46 targets, three attempts each, scored like the paper.
 
-    from langservo.pipeline.suite import SuiteConfig, run_suite
+    from langservo.pipeline.suite_runner import SuiteConfig, run_suite
     summary = run_suite(SuiteConfig(perceptions=("oracle",), out_dir=Path("out")))
 
 Each finished attempt is appended (one fsynced line) to `out_dir/results.jsonl` (`AttemptLog`), so
@@ -26,13 +26,14 @@ import numpy as np
 
 from langservo.hardware import cpu_name
 from langservo.pipeline.environment import SimTaskEnvironment, environment_facts, make_sim_world
-from langservo.pipeline.frontends import PERCEPTION_MODES, PerceptionFactory, PerceptionSetupError
+from langservo.pipeline.perception_setup import PERCEPTION_MODES, PerceptionFactory, PerceptionSetupError
 from langservo.pipeline.report import write_report
 from langservo.pipeline.results import LOG_NAME, AttemptLog, write_log
-from langservo.pipeline.runfolder import RunFolder, RunSettings
+from langservo.pipeline.runfolder import DEFAULT_SUITE_OUT, RunFolder, RunSettings
 from langservo.pipeline.runner import TaskResult, TaskRunConfig, run_task
 from langservo.pipeline.scoring import attempts_needed
-from langservo.suite import TaskRow, get_task, load_tasks
+from langservo.pixels import REFERENCE_WIDTH
+from langservo.tasktable import TaskRow, get_task, load_tasks
 
 PLANNERS: tuple[str, ...] = ("rules", "table", "llm")
 
@@ -46,9 +47,9 @@ class SuiteConfig:
     tasks: tuple[str, ...] = ()  # ids; empty = all 46
     attempts: int = 3
     seed: int = 0
-    out_dir: Path = Path("docs/results/runs")
+    out_dir: Path = DEFAULT_SUITE_OUT
     video: bool = False
-    image_size: int = 336
+    image_size: int = REFERENCE_WIDTH
     model_dir: str | None = None
     dtype: str = "fp32"
     planner: str = "rules"
@@ -156,14 +157,13 @@ def _check_settings(folder: RunFolder, config: SuiteConfig, log: AttemptLog, met
 
 def _run_attempts(config: SuiteConfig, attempts_log: AttemptLog, meta: dict[str, Any],
                   log: Callable[[str], None], world: Any) -> dict[str, Any]:
-    from langservo.pipeline.recording import VideoRecorder
-    from langservo.pipeline.video import overlay_frame
+    from langservo.pipeline.videofile import VideoRecorder
+    from langservo.pipeline.overlay import overlay_frame
 
     out = Path(config.out_dir)
     factories = {m: config.factory(m).prepare() for m in config.perceptions}
-    # Without a caller's world, every attempt gets a new simulator (about 30 ms): pybullet's state
-    # carries history (body ids, contact caches), so in a reused world an attempt's outcome depended on
-    # the rows run before it, and rerunning one row did not reproduce it.
+    # Without a caller's world, every attempt gets a new simulator: pybullet's state carries history
+    # (body ids, contact caches), and an attempt's outcome must not depend on the rows run before it.
     own_world = world is None
     world = world or make_sim_world(config.image_size, config.seed)
     used = False  # has the world run an attempt yet?

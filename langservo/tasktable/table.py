@@ -1,9 +1,4 @@
-"""The paper's 46 manipulation targets (its robot-control table), as data.
-
-`paper_tasks.csv` is the suite's specification: the simulator builds a scene per row, the
-planner is scored against its constraint columns, and the suite runner lays its results out by
-`table_row`. See `README.md` beside it for the columns.
-"""
+"""The rows of `paper_tasks.csv` as `TaskRow`s, loaded once."""
 
 from __future__ import annotations
 
