@@ -280,7 +280,6 @@ def _render_shard(args: tuple[str, int, int, int, DatagenConfig, str, list[str]]
     split, k, a, b, cfg, out, vocabulary = args
     from langservo.sim.config import SimConfig
     from langservo.sim.world import SimWorld
-
     from langservo.suite import load_tasks
 
     tasks = [t for t in load_tasks() if cfg.tasks is None or t.id in cfg.tasks]

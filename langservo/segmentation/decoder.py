@@ -17,7 +17,7 @@ from torch import nn
 from .backbone import VisualFeatures
 from .config import CLIPU2NetConfig
 from .fusion import TransformerLayer
-from .rsu import RSU4, RSU5, RSU4F, ConvBNReLU, upsample_like
+from .rsu import RSU4, RSU4F, RSU5, ConvBNReLU, upsample_like
 
 N_OUTPUTS = 5  # fuse, S1, S2, S3, S4
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import os
-import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +14,7 @@ import torch
 from torch import nn
 
 from .backbone import CLIPBackbone, VisualFeatures
-from .config import CLIPU2NetConfig, VIT_B16_CLIP_CONFIG
+from .config import VIT_B16_CLIP_CONFIG, CLIPU2NetConfig
 from .decoder import ACTIVE_OUTPUTS, DECODERS
 from .fusion import MaskedFusion
 

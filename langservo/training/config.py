@@ -23,7 +23,6 @@ from langservo.data.registry import DatasetSpec
 from langservo.training.loss import LossConfig
 from langservo.validation import check_fields, check_range
 
-
 BUILTIN_MODEL = "builtin"  # model.pretrained value naming the package's built-in model
 
 
