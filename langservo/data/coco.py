@@ -20,16 +20,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from langservo.data.labelled import (
-    Instance,
-    LabelError,
-    LabelledDataset,
-    LabelledImage,
-    PhraseBook,
-    check_parents,
-    check_phrases,
-    select_split,
-)
+from langservo.data.labelled import (Instance, LabelError, LabelledDataset, LabelledImage, PhraseBook,
+                                     check_parents, check_phrases, select_split)
 
 # Polygon points may sit this far outside the image (labelling tools round to the pixel edge and beyond).
 EDGE_TOLERANCE_PX = 1.0

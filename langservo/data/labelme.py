@@ -24,16 +24,8 @@ from typing import Any
 import numpy as np
 
 from langservo.data.coco import EDGE_TOLERANCE_PX
-from langservo.data.labelled import (
-    Instance,
-    LabelError,
-    LabelledDataset,
-    LabelledImage,
-    PhraseBook,
-    check_parents,
-    check_phrases,
-    select_split,
-)
+from langservo.data.labelled import (Instance, LabelError, LabelledDataset, LabelledImage, PhraseBook,
+                                     check_parents, check_phrases, select_split)
 
 AREA_SHAPES: tuple[str, ...] = ("polygon", "rectangle", "circle", "mask")
 
