@@ -12,9 +12,8 @@ from typing import Any
 def cpu_has_native_bf16(capabilities: Mapping[str, Any] | None = None) -> bool:
     """Whether this CPU multiplies bf16 in hardware (x86 AMX-BF16 or AVX512-BF16, Arm BF16).
 
-    Without it oneDNN emulates bf16 and autocast makes things slower, not faster: on a 2-core AMD EPYC with
-    AVX2 only, `bench/train.py` trained the built-in model at 1.12 img/s under bf16 against 8.65 in fp32, and
-    `bench/servo.py` ran the servo loop at 2.6 Hz against 8.6 Hz.
+    Without it oneDNN emulates bf16 and autocast makes training and the servo loop slower, not faster
+    (`bench/train.py`, `bench/servo.py`; figures in docs/status.md).
     ``capabilities``: ``torch.cpu.get_capabilities()`` (the default) or a stand-in for tests."""
     if capabilities is None:
         import torch

@@ -79,7 +79,8 @@ def open_rgb(path: Path | str) -> Any:
                 raise ImageFileError(f"image {str(p)!r} has zero size ({im.width}x{im.height})")
             return to_rgb8(im)
     except UnidentifiedImageError:
-        raise ImageFileError(f"cannot read image {str(p)!r}: not an image file PIL can read; give a PNG or JPEG") from None
+        raise ImageFileError(f"cannot read image {str(p)!r}: not an image file PIL can read; "
+                             "give a PNG or JPEG") from None
     except OSError as exc:  # truncated or corrupt data
         raise ImageFileError(f"cannot read image {str(p)!r}: {exc}; give a PNG or JPEG") from None
 

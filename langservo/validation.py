@@ -3,8 +3,8 @@
     check_fields(self, "config.json clipu2net")         # in __post_init__: types from the annotations
     check_range(self, "train", ("lr", 0, None, False))  # lr > 0
 
-Configs come from JSON/YAML files where any field can hold any value; a wrong type used to surface
-steps later as an unrelated TypeError (`"big" % 16`) or ZeroDivisionError.
+Configs come from JSON/YAML files where any field can hold any value; a wrong type would otherwise
+surface steps later as an unrelated TypeError (`"big" % 16`) or ZeroDivisionError.
 """
 
 from __future__ import annotations

@@ -128,7 +128,8 @@ class COCODataset(LabelledDataset):
     def _images(path: Path, data: dict[str, Any]) -> dict[Any, dict[str, Any]]:
         out: dict[Any, dict[str, Any]] = {}
         for im in data["images"]:
-            if not isinstance(im.get("file_name"), str) or not all(isinstance(im.get(k), int) for k in ("height", "width")):
+            sizes_ok = all(isinstance(im.get(k), int) for k in ("height", "width"))
+            if not isinstance(im.get("file_name"), str) or not sizes_ok:
                 raise LabelError(f"{path}: image {im.get('id')!r} needs 'file_name', 'height' and 'width'")
             out[im.get("id")] = im
         return out

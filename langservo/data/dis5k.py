@@ -3,7 +3,8 @@
 Layout::
 
     ROOT/DIS-TR/{im,gt}/   ROOT/DIS-VD/{im,gt}/   ROOT/DIS-TE1..4/{im,gt}/
-    im/<name>.jpg, gt/<name>.png, name = "<group>#<Group>#<k>#<Category>#<id>"  e.g. 1#Accessories#1#Bag#2339506821_83cf9f1d22_o
+    im/<name>.jpg, gt/<name>.png, name = "<group>#<Group>#<k>#<Category>#<id>"
+    e.g. 1#Accessories#1#Bag#2339506821_83cf9f1d22_o
 
 Splits: train (DIS-TR), val (DIS-VD), test (DIS-TE1..4), te1..te4 (one test subset). ``ROOT`` may also be one
 subset folder holding ``im/`` and ``gt/`` directly (then ``split`` is ignored).

@@ -104,7 +104,8 @@ class DatagenConfig:
             known = [t.id for t in load_tasks()]
             unknown = [t for t in self.tasks if t not in known]
             if unknown or not self.tasks:
-                raise ValueError(f"tasks must be suite row ids, got unknown {unknown or 'none'}; known: {', '.join(known)}")
+                raise ValueError(f"tasks must be suite row ids, got unknown {unknown or 'none'}; "
+                                 f"known: {', '.join(known)}")
         if self.objects is not None:
             from langservo.sim.objects import catalogue
 
@@ -194,7 +195,8 @@ def render_scene(world: Any, scene: int, cfg: DatagenConfig, vocabulary: Sequenc
     scene_phrases = sorted(world.phrase_index())
     banned = set(scene_phrases)
     pool = [p for p in vocabulary if p not in banned]
-    negs = [pool[int(i)] for i in rng.choice(len(pool), size=min(cfg.negatives, len(pool)), replace=False)] if pool else []
+    picks = rng.choice(len(pool), size=min(cfg.negatives, len(pool)), replace=False) if pool else []
+    negs = [pool[int(i)] for i in picks]
     referents = []
     for i, r in enumerate(refs):
         parent = -1

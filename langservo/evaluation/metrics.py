@@ -42,7 +42,8 @@ class ReferringIoU:
     part_leak: list[float] = field(default_factory=list)
     part_object_iou: list[float] = field(default_factory=list)
 
-    def add(self, prob: np.ndarray, gt: np.ndarray, kind: str = "all", parent: np.ndarray | None = None) -> float | None:
+    def add(self, prob: np.ndarray, gt: np.ndarray, kind: str = "all",
+            parent: np.ndarray | None = None) -> float | None:
         """Score one task: prob (H, W) in [0, 1], gt (H, W) bool. Returns its IoU (None for a negative)."""
         pred = prob >= self.threshold
         gt = gt.astype(bool)

@@ -32,7 +32,8 @@ class EvalReport:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"dataset": self.dataset, "split": self.split, "model": self.model, "metrics": self.metrics, **self.extra}
+        return {"dataset": self.dataset, "split": self.split, "model": self.model, "metrics": self.metrics,
+                **self.extra}
 
 
 def _groups(dataset: ReferringDataset, limit: int | None) -> list[list[int]]:

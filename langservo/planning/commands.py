@@ -17,11 +17,13 @@ PLAN_ERRORS = (ValueError, KeyError, FileNotFoundError, LLMError)
 
 
 def _add_planner_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--planner", choices=("rules", "llm"), default="rules", help="rule planner (offline, default) or an LLM")
+    parser.add_argument("--planner", choices=("rules", "llm"), default="rules",
+                        help="rule planner (offline, default) or an LLM")
     parser.add_argument("--kinds", metavar="FILE", help="JSON file that extends the object-kind table (rule planner)")
     llm = parser.add_argument_group("LLM planner (OpenAI-compatible chat completions)")
     llm.add_argument("--model", help="model name (env LANGSERVO_LLM_MODEL; default gpt-4o)")
-    llm.add_argument("--base-url", help="API base URL, e.g. http://localhost:11434/v1 (env LANGSERVO_LLM_BASE_URL / OPENAI_BASE_URL)")
+    llm.add_argument("--base-url", help="API base URL, e.g. http://localhost:11434/v1 "
+                                        "(env LANGSERVO_LLM_BASE_URL / OPENAI_BASE_URL)")
     llm.add_argument("--api-key", help="API key (env OPENAI_API_KEY); not needed by most local servers")
     llm.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for an answer (default 60)")
     llm.add_argument("--max-retries", type=int, default=2, help="re-asks after an invalid answer (default 2)")

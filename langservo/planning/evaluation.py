@@ -144,7 +144,8 @@ def score_instruction(
     except (ValueError, KeyError, RuntimeError) as exc:  # parse, validation and endpoint errors
         return PlanScore(row.id, row.table_row, text, False, False, expected.to_dict(), None, str(exc).splitlines()[0])
     prompts_match = plan.prompts == expected.prompts
-    return PlanScore(row.id, row.table_row, text, plan_matches(plan, row), prompts_match, expected.to_dict(), plan.to_dict())
+    return PlanScore(row.id, row.table_row, text, plan_matches(plan, row), prompts_match, expected.to_dict(),
+                     plan.to_dict())
 
 
 def plan_eval(

@@ -105,7 +105,8 @@ DEFAULT_KINDS: tuple[ObjectKind, ...] = (
     ObjectKind("compact", ("p2p",), description="small, soft or boxy items without a long axis"),
     ObjectKind("cylinder", ("p2p",), pour=("p2l", "p2p"), vessel=True, description="cans and jars: round from above"),
     ObjectKind("cup", ("p2p",), pour=("p2l", "p2p"), vessel=True, description="cups, mugs and open containers"),
-    ObjectKind("elongated", ("p2p", "par"), oriented=True, description="pens, cutlery, bananas, eyeglasses: centre + axis"),
+    ObjectKind("elongated", ("p2p", "par"), oriented=True,
+               description="pens, cutlery, bananas, eyeglasses: centre + axis"),
     ObjectKind(
         "tapered", ("p2l", "par"), carry=("p2p", "par"), oriented=True,
         description="tapered vegetables: anywhere along the axis; centred when carried",
@@ -115,7 +116,8 @@ DEFAULT_KINDS: tuple[ObjectKind, ...] = (
         "bottle", ("p2l",), carry=("p2l", "p2p"), oriented=True, vessel=True,
         description="bottles: anywhere along the body axis; fixed point to carry or pour",
     ),
-    ObjectKind("small-bottle", ("p2p",), pour=("p2l", "p2p"), vessel=True, description="small bottles: reach the centre"),
+    ObjectKind("small-bottle", ("p2p",), pour=("p2l", "p2p"), vessel=True,
+               description="small bottles: reach the centre"),
     ObjectKind(
         "tall-glass", ("p2l", "par"), pour=("p2l", "p2p"), oriented=True, vessel=True,
         description="tall drinking glasses: along and parallel to the axis",
@@ -123,7 +125,8 @@ DEFAULT_KINDS: tuple[ObjectKind, ...] = (
     ObjectKind("box", ("p2p", "par"), oriented=True, description="boxes, cases, trays: rectangular footprint"),
     ObjectKind("tool-handle", ("p2p", "par"), oriented=True, description="handles of tools and cutlery"),
     ObjectKind("door-handle", ("l2l", "p2p"), oriented=True, description="vertical door handles: end to end + centre"),
-    ObjectKind("drawer-handle", ("p2l", "p2p"), oriented=True, description="horizontal drawer handles: on the line + centre"),
+    ObjectKind("drawer-handle", ("p2l", "p2p"), oriented=True,
+               description="horizontal drawer handles: on the line + centre"),
 )
 
 # Noun (one or more words, the last being the head) -> kind. Longest match of the phrase's ending wins,
@@ -156,7 +159,8 @@ DEFAULT_NOUNS: dict[str, str] = {
 }
 
 # Modifiers that make a target oriented whatever its kind ("the rectangle basket").
-DEFAULT_ORIENTED_MODIFIERS: frozenset[str] = frozenset({"rectangle", "rectangular", "oblong", "long", "narrow", "elongated"})
+DEFAULT_ORIENTED_MODIFIERS: frozenset[str] = frozenset({"rectangle", "rectangular", "oblong", "long", "narrow",
+                                                        "elongated"})
 
 DEFAULT_KIND_NAME = "compact"  # unknown nouns: reach the centre (p2p), the commonest choice
 
@@ -234,7 +238,8 @@ class KindTable:
             extra = set(spec) - {"grasp", "carry", "pour", "oriented", "vessel", "description"}
             if extra:
                 raise ValueError(f"{where}: kind {name!r} has unknown fields {sorted(extra)}")
-            kinds.append(ObjectKind(name=name, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in spec.items()}))
+            fields = {k: (tuple(v) if isinstance(v, list) else v) for k, v in spec.items()}
+            kinds.append(ObjectKind(name=name, **fields))
         return self.extended(kinds, data.get("nouns") or {}, data.get("oriented_modifiers") or ())
 
     # ------------------------------------------------------------------ lookup

@@ -112,11 +112,13 @@ class Plan:
     def validate(self) -> None:
         """Raise `PlanValidationError` on the first broken rule."""
         if self.context not in CONTEXTS:
-            raise PlanValidationError("context", f"unknown context {self.context!r}; expected one of {', '.join(CONTEXTS)}")
+            raise PlanValidationError("context", f"unknown context {self.context!r}; "
+                                                 f"expected one of {', '.join(CONTEXTS)}")
         if not isinstance(self.prompts, Prompts):
             raise PlanValidationError("prompts", f"expected Prompts, got {type(self.prompts).__name__}")
         if not isinstance(self.prompts.target, str) or not self.prompts.target.strip():
-            raise PlanValidationError("prompts.target", "empty target prompt (l2); name what the task acts on, e.g. 'the bowl'")
+            raise PlanValidationError("prompts.target",
+                                      "empty target prompt (l2); name what the task acts on, e.g. 'the bowl'")
         carried = self.prompts.carried
         if carried is not None and (not isinstance(carried, str) or not carried.strip()):
             raise PlanValidationError("prompts.carried", "empty carried-object prompt (l1); give a phrase or null")
@@ -133,10 +135,12 @@ class Plan:
             )
         carries = self.context in CARRY_CONTEXTS
         if carries and carried is None:
-            raise PlanValidationError("prompts.carried", f"a {self.context} plan needs a carried object (prompt l1); got none")
+            raise PlanValidationError("prompts.carried",
+                                      f"a {self.context} plan needs a carried object (prompt l1); got none")
         if not carries and carried is not None:
             raise PlanValidationError(
-                "prompts.carried", f"a {self.context} plan carries nothing; drop the carried prompt {carried!r} (or use pick-and-place)"
+                "prompts.carried",
+                f"a {self.context} plan carries nothing; drop the carried prompt {carried!r} (or use pick-and-place)"
             )
         expected_interaction = "object-object" if carries else "object-gripper"
         if self.interaction != expected_interaction:
@@ -169,7 +173,8 @@ class Plan:
                     f"{where}.source", f"{name} bind the {STAGE_SOURCE[name]!r} features, got {spec.source!r}"
                 )
             if spec.target != "target":
-                raise PlanValidationError(f"{where}.target", f"constraints bind to the 'target' features, got {spec.target!r}")
+                raise PlanValidationError(f"{where}.target",
+                                          f"constraints bind to the 'target' features, got {spec.target!r}")
             if spec.kind in seen:
                 raise PlanValidationError(where, f"constraint {spec.kind!r} is listed twice")
             seen.add(spec.kind)
@@ -229,7 +234,8 @@ class Plan:
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
-            raise PlanValidationError("plan", f"not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
+            raise PlanValidationError(
+                "plan", f"not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
         return cls.from_dict(data, origin=origin)
 
     @classmethod
@@ -250,7 +256,8 @@ def _prompts_from(raw: Any) -> Prompts:
     if isinstance(raw, str):  # a bare target phrase
         return Prompts(target=raw)
     if not isinstance(raw, Mapping):
-        raise PlanValidationError("prompts", f"expected an object with 'target' (and 'carried'), got {type(raw).__name__}")
+        raise PlanValidationError("prompts",
+                                  f"expected an object with 'target' (and 'carried'), got {type(raw).__name__}")
     target = raw.get("target")
     if not isinstance(target, str):
         raise PlanValidationError("prompts.target", f"expected a string, got {type(target).__name__}")
@@ -275,7 +282,8 @@ def _specs_from(name: str, raw: Any) -> list[ConstraintSpec]:
         if isinstance(item, str):
             item = {"kind": item}
         if not isinstance(item, Mapping):
-            raise PlanValidationError(where, f'expected {{"kind", "source", "target"}} or a kind name, got {type(item).__name__}')
+            raise PlanValidationError(
+                where, f'expected {{"kind", "source", "target"}} or a kind name, got {type(item).__name__}')
         entry = {"source": STAGE_SOURCE[name], "target": "target", **item}
         try:
             specs.append(ConstraintSpec.from_dict(entry))

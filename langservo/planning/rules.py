@@ -111,7 +111,8 @@ _GRASP_THEN_PLACE_RE = re.compile(
     rf"(?: down| back)? (?:{_alt(_PLACE_PREPS)}) (?P<target>.+)$"
 )
 _POUR_RE = re.compile(
-    rf"^(?:{_alt(_POUR_VERBS)}) (?P<content>.+?)(?: (?:from|out of) (?P<vessel>.+?))? (?:{_alt(_POUR_PREPS)}) (?P<target>.+)$"
+    rf"^(?:{_alt(_POUR_VERBS)}) (?P<content>.+?)(?: (?:from|out of) (?P<vessel>.+?))?"
+    rf" (?:{_alt(_POUR_PREPS)}) (?P<target>.+)$"
 )
 _GRASP_THEN_POUR_RE = re.compile(
     rf"^(?:{_alt(_GRASP_VERBS)}) (?P<vessel>.+?)(?: up)? (?:and )?(?:then )?(?:{_alt(_POUR_VERBS)})(?: {_PRONOUNS})?"

@@ -55,14 +55,16 @@ class AuthorsConfig:
         object.__setattr__(self, "extract_layers", tuple(int(i) for i in self.extract_layers))
         if self.d_model % self.heads:
             raise ValueError(f"d_model={self.d_model} must be divisible by heads={self.heads}")
-        if len(self.extract_layers) != 3 or min(self.extract_layers) < 0 or max(self.extract_layers) >= self.clip.vision_layers:
+        layers = self.extract_layers
+        if len(layers) != 3 or min(layers) < 0 or max(layers) >= self.clip.vision_layers:
             raise ValueError(f"extract_layers must be three 0-based blocks of the {self.clip.vision_layers}-block "
                              f"vision encoder, got {self.extract_layers}")
         if self.n_channels != self.d_model:
             raise ValueError(f"the authors' side head reads d4 directly: n_channels ({self.n_channels}) must equal "
                              f"d_model ({self.d_model})")
         if self.image_size % self.clip.vision_patch_size:
-            raise ValueError(f"image_size {self.image_size} must be a multiple of the patch size {self.clip.vision_patch_size}")
+            raise ValueError(f"image_size {self.image_size} must be a multiple of the patch size "
+                             f"{self.clip.vision_patch_size}")
         if self.clip.embed_dim != self.clip.text_width:
             raise ValueError(f"proj.x_z is Linear(text_width, d_model) on the projected text embedding: CLIP's "
                              f"embed_dim ({self.clip.embed_dim}) must equal its text width ({self.clip.text_width})")
@@ -238,7 +240,8 @@ class AuthorsCLIPU2Net(nn.Module):
         logits = torch.cat([t.float() for t in (fuse, s1, s2, s3, s4)], dim=1)
         return CLIPU2NetOutput(logits=logits, active=(True,) * 5)
 
-    def forward(self, pixel_values: torch.Tensor, text_embeds: torch.Tensor, image_index: torch.Tensor | None = None) -> Any:
+    def forward(self, pixel_values: torch.Tensor, text_embeds: torch.Tensor,
+                image_index: torch.Tensor | None = None) -> Any:
         return self.decode(self.encode_image(pixel_values), text_embeds, image_index)
 
     # --- bookkeeping ------------------------------------------------------------------------

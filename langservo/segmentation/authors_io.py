@@ -44,7 +44,8 @@ def build_authors_model(decoder: dict[str, torch.Tensor], clip_state: dict[str, 
     model.clip.requires_grad_(False)
     problems = check_state_dict(model.decoder_state_dict(), decoder)
     if problems:
-        raise ValueError(f"{where} does not fit the authors' CLIPU2Net ({len(problems)} problem(s)):\n  " + "\n  ".join(problems))
+        raise ValueError(f"{where} does not fit the authors' CLIPU2Net ({len(problems)} problem(s)):\n  "
+                         + "\n  ".join(problems))
     model.load_state_dict({k: v.float() for k, v in decoder.items()}, strict=False)
     return model.eval()
 
@@ -178,7 +179,8 @@ def load_named_model(name: str, device: str | torch.device = "cpu") -> AuthorsCL
 
 
 def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], to: str = "ours",
-            clip: str | os.PathLike[str] | None = None, include_clip: bool = True, image_size: int | None = None) -> Path:
+            clip: str | os.PathLike[str] | None = None, include_clip: bool = True,
+            image_size: int | None = None) -> Path:
     """Authors' checkpoint file <-> our model folder. ``to``: "ours" (a folder) or "authors" (a file)."""
     if to not in ("ours", "authors"):
         raise ValueError(f"convert: to must be 'ours' or 'authors', not {to!r}")

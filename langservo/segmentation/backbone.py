@@ -98,7 +98,8 @@ def load_clip_model(cfg: CLIPU2NetConfig) -> nn.Module:
         f"cannot load the CLIP backbone {cfg.backbone!r}: it is not a local folder and not in the "
         f"Hugging Face cache ({hf_cache_dir()}), and {why}. Download it once while online "
         f"(e.g. `huggingface-cli download {cfg.backbone}`), or pass a local folder holding a transformers "
-        "CLIPModel (config.json + model.safetensors), e.g. `CLIPU2NetConfig(backbone='/path/to/clip-vit-base-patch16')` "
+        "CLIPModel (config.json + model.safetensors), "
+        "e.g. `CLIPU2NetConfig(backbone='/path/to/clip-vit-base-patch16')` "
         "or `--backbone /path/to/folder`; `--random-init` builds the architecture with random weights offline."
     ) from local_error
 
@@ -166,4 +167,5 @@ class CLIPBackbone(nn.Module):
             acts = tuple(out.hidden_states[i][:, 1:] for i in self.cfg.extract_layers)
             tokens = vision.post_layernorm(out.last_hidden_state[:, 1:])
         acts = tuple(self._to_head_dtype(a) for a in acts)
-        return VisualFeatures(pixel_values=pixel_values, tokens=self._to_head_dtype(tokens), activations=acts, grid=(h, w))
+        return VisualFeatures(pixel_values=pixel_values, tokens=self._to_head_dtype(tokens), activations=acts,
+                              grid=(h, w))

@@ -24,7 +24,7 @@ from .tokenizer import bytes_to_unicode
 VOCAB_FILE = Path(__file__).resolve().parent / "vocab" / "bpe_simple_vocab_16e6.txt.gz"
 N_MERGES = 49152 - 256 - 2  # OpenAI keeps the first 48894 merges of the file
 SOT, EOT = "<|startoftext|>", "<|endoftext|>"
-PATTERN = regex.compile(r"""<\|startoftext\|>|<\|endoftext\|>|'s|'t|'re|'ve|'m|'ll|'d|[\p{L}]+|[\p{N}]|[^\s\p{L}\p{N}]+""",
+PATTERN = regex.compile(r"""<\|startoftext\|>|<\|endoftext\|>|'s|'t|'re|'ve|'m|'ll|'d|[\p{L}]+|[\p{N}]|[^\s\p{L}\p{N}]+""",  # noqa: E501
                         regex.IGNORECASE)
 
 
@@ -48,7 +48,8 @@ class OpenAITokenizer:
     def __init__(self, vocab_file: str | Path = VOCAB_FILE, context_length: int = 77) -> None:
         path = Path(vocab_file)
         if not path.is_file():
-            raise FileNotFoundError(f"CLIP BPE vocabulary {path} is missing (it ships with langservo; reinstall the package)")
+            raise FileNotFoundError(f"CLIP BPE vocabulary {path} is missing "
+                                    "(it ships with langservo; reinstall the package)")
         with gzip.open(path, "rt", encoding="utf-8") as fh:
             lines = fh.read().split("\n")[1:N_MERGES + 1]
         merges = [tuple(line.split()) for line in lines]

@@ -30,7 +30,8 @@ def check_state_dict(expected: dict[str, torch.Tensor], loaded: dict[str, torch.
     return problems
 
 
-def load_weights(model: nn.Module, path: Path, include_backbone: bool, map_location: str | torch.device = "cpu") -> None:
+def load_weights(model: nn.Module, path: Path, include_backbone: bool,
+                 map_location: str | torch.device = "cpu") -> None:
     """Load safetensors weights into ``model``; refuse (ValueError naming the tensors) on any mismatch."""
     from safetensors.torch import load_file
 

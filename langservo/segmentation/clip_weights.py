@@ -67,7 +67,8 @@ class _TensorOnlyUnpickler(pickle.Unpickler):
             return _JIT_CONTAINERS[name]
         if module.startswith("__torch__"):
             return self._records.setdefault(f"{module}.{name}", type(name, (_Record,), {}))
-        raise pickle.UnpicklingError(f"refusing to load {module}.{name} from a TorchScript archive (only tensors are read)")
+        raise pickle.UnpicklingError(f"refusing to load {module}.{name} from a TorchScript archive "
+                                     "(only tensors are read)")
 
     def persistent_load(self, pid: Any) -> torch.Tensor:
         if not (isinstance(pid, tuple) and len(pid) >= 3 and pid[0] == "storage"):
@@ -122,7 +123,8 @@ _HF_FIXED = {
     "vision_model.embeddings.patch_embedding.weight": "visual.conv1.weight",
     "vision_model.embeddings.position_embedding.weight": "visual.positional_embedding",
     "vision_model.pre_layrnorm.weight": "visual.ln_pre.weight", "vision_model.pre_layrnorm.bias": "visual.ln_pre.bias",
-    "vision_model.post_layernorm.weight": "visual.ln_post.weight", "vision_model.post_layernorm.bias": "visual.ln_post.bias",
+    "vision_model.post_layernorm.weight": "visual.ln_post.weight",
+    "vision_model.post_layernorm.bias": "visual.ln_post.bias",
     "logit_scale": "logit_scale",
 }
 _HF_BLOCK = re.compile(r"^(text|vision)_model\.encoder\.layers\.(\d+)\.(.+)\.(weight|bias)$")

@@ -36,9 +36,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     seg.add_argument("--prompt", action="append", required=True, help="referring expression (repeatable)")
     seg.add_argument("--model", default=None, help="CLIPU2Net checkpoint folder, or 'paper' for the authors' released "
                                                    "model from the weights cache (default: the built-in model)")
-    seg.add_argument("--checkpoint", default=None, help="a CLIPU2Net checkpoint in the authors' format (.pt/.safetensors)")
-    seg.add_argument("--clip", default=None, help="CLIP weights for --checkpoint: OpenAI's ViT-B-16.pt, an OpenAI-format "
-                                                  "state_dict, or a transformers CLIP folder / hub id")
+    seg.add_argument("--checkpoint", default=None,
+                     help="a CLIPU2Net checkpoint in the authors' format (.pt/.safetensors)")
+    seg.add_argument("--clip", default=None,
+                     help="CLIP weights for --checkpoint: OpenAI's ViT-B-16.pt, an OpenAI-format "
+                          "state_dict, or a transformers CLIP folder / hub id")
     seg.add_argument("--raw-out", default=None, metavar="OUT.safetensors",
                      help="also write the five maps before the sigmoid at the model's input size (outputs.0..4 = "
                           "S4, S3, S2, S1, S_fuse), in fp32 unless --precision bf16")
@@ -52,7 +54,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     info = subparsers.add_parser("model-info", help="print a CLIPU2Net's trainable parameter count and size")
     info.add_argument("--model", default=None, help="checkpoint folder (default: the built-in model)")
-    info.add_argument("--random-init", action="store_true", help="the paper's architecture with a random ViT-B/16 (offline)")
+    info.add_argument("--random-init", action="store_true",
+                      help="the paper's architecture with a random ViT-B/16 (offline)")
     info.add_argument("--backbone", default=None, help="CLIP id/folder: build the paper's model on these weights")
     info.add_argument("--variant", default="full", help="architecture variant with --random-init/--backbone")
     info.add_argument("--config", choices=("authors",), default=None,
@@ -245,7 +248,8 @@ def run_model_info(args: argparse.Namespace) -> int:
               f"(weights: {summary['backbone_source']}), input {summary['image_size']} px")
         print(f"trainable parameters: {summary['trainable_params']:,} ({summary['trainable_mb']:.2f} MB fp32)")
         print(f"head (fusion + decoder): {summary['head_params']:,} ({summary['head_mb']:.2f} MB)")
-        print(f"CLIP backbone: {summary['backbone_params']:,} ({'frozen' if summary['backbone_frozen'] else 'trainable'})")
+        state = "frozen" if summary["backbone_frozen"] else "trainable"
+        print(f"CLIP backbone: {summary['backbone_params']:,} ({state})")
         if "path" in summary:
             print(f"path: {summary['path']}")
     return 0

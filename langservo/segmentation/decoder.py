@@ -160,7 +160,8 @@ class U2NetDecoder(nn.Module):
         d1 = self.dec1.joined(upsample_like(d2, terms.dec1), terms.dec1)
         # The one-channel side maps are resized (and fused) in float32: the output logits keep no bf16
         # rounding, and single-channel bilinear upsampling is faster in float32 than in bf16 on CPUs.
-        sides = [resize(at_least_fp32(s), size) for s in (self.side1(d1), self.side2(d2), self.side3(d3), self.side4(x_l))]
+        side_maps = (self.side1(d1), self.side2(d2), self.side3(d3), self.side4(x_l))
+        sides = [resize(at_least_fp32(s), size) for s in side_maps]
         stacked = torch.cat(sides, dim=1)  # (K, 4, S, S): [S1, S2, S3, S4]
         return torch.cat([fuse_1x1(self.fuse, stacked), stacked], dim=1)
 

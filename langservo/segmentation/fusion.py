@@ -58,7 +58,8 @@ class TransformerLayer(nn.Module):
         y = torch.lerp(vf, vf[:, :1].expand_as(vf), w_text).to(v.dtype)
         return self.out(y.reshape(b, n, d))
 
-    def forward(self, x: torch.Tensor, allowed: torch.Tensor | None = None, text_anchored: bool = False) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, allowed: torch.Tensor | None = None,
+                text_anchored: bool = False) -> torch.Tensor:
         """(B, N, D) -> (B, N, D). text_anchored: use the paper's fusion mask (closed form), ignoring ``allowed``."""
         h = self.norm1(x)
         x = x + (self.text_anchored_attention(h) if text_anchored else self.attention(h, allowed))
@@ -81,7 +82,8 @@ class MaskedFusion(nn.Module):
         self.layers = nn.ModuleList(TransformerLayer(dim, heads, mlp_ratio) for _ in range(layers))
         self.norm = nn.LayerNorm(dim)
 
-    def forward(self, text: torch.Tensor, tokens: torch.Tensor, image_index: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(self, text: torch.Tensor, tokens: torch.Tensor,
+                image_index: torch.Tensor | None = None) -> torch.Tensor:
         """text (K, Dt), tokens (B, L, Dv) -> (K, 1 + L, D). Prompt k reads image ``image_index[k]``
         (image_index: (K,) long); without it B must be K (one image per prompt) or 1 (broadcast)."""
         if image_index is None and tokens.shape[0] not in (1, text.shape[0]):

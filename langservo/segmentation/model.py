@@ -57,7 +57,8 @@ class CLIPU2Net(nn.Module):
     to reuse loaded objects; otherwise they come from ``cfg`` (tokenizer loaded on first use).
     """
 
-    def __init__(self, cfg: CLIPU2NetConfig | None = None, clip: nn.Module | None = None, tokenizer: Any = None) -> None:
+    def __init__(self, cfg: CLIPU2NetConfig | None = None, clip: nn.Module | None = None,
+                 tokenizer: Any = None) -> None:
         super().__init__()
         self.config = cfg = cfg or CLIPU2NetConfig()
         self.backbone = CLIPBackbone(cfg, clip)
@@ -143,8 +144,10 @@ class CLIPU2Net(nn.Module):
             if image_index.shape != (text_embeds.shape[0],):
                 raise ValueError(f"image_index must be ({text_embeds.shape[0]},) for {text_embeds.shape[0]} prompts, "
                                  f"got {tuple(image_index.shape)}")
-            if len(image_index) and not (0 <= int(image_index.min()) and int(image_index.max()) < visual.batch_size):
-                raise ValueError(f"image_index values must be in [0, {visual.batch_size}) for {visual.batch_size} images")
+            if len(image_index) and not (0 <= int(image_index.min())
+                                         and int(image_index.max()) < visual.batch_size):
+                raise ValueError(f"image_index values must be in [0, {visual.batch_size}) "
+                                 f"for {visual.batch_size} images")
         fused = self.fusion(text_embeds, visual.tokens, image_index)
         logits = self.decoder(visual, fused, image_index)
         return CLIPU2NetOutput(logits=logits, active=ACTIVE_OUTPUTS[self.config.decoder])

@@ -215,7 +215,8 @@ class OpenAICLIP(nn.Module):
         self.token_embedding = nn.Embedding(arch.vocab_size, arch.text_width)
         self.positional_embedding = nn.Parameter(torch.empty(arch.context_length, arch.text_width).normal_(std=0.01))
         self.ln_final = LayerNorm(arch.text_width)
-        self.text_projection = nn.Parameter(torch.empty(arch.text_width, arch.embed_dim).normal_(std=arch.text_width ** -0.5))
+        projection = torch.empty(arch.text_width, arch.embed_dim).normal_(std=arch.text_width ** -0.5)
+        self.text_projection = nn.Parameter(projection)
         self.logit_scale = nn.Parameter(torch.ones([]) * math.log(1 / 0.07))
         causal = torch.full((arch.context_length, arch.context_length), float("-inf")).triu_(1)
         self.register_buffer("causal_mask", causal, persistent=False)
@@ -239,7 +240,8 @@ class OpenAICLIP(nn.Module):
         x = x[torch.arange(x.shape[0], device=x.device), input_ids.argmax(dim=-1)]
         return x @ self.text_projection
 
-    def encode_image(self, pixel_values: torch.Tensor, keep: Sequence[int] = ()) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    def encode_image(self, pixel_values: torch.Tensor,
+                     keep: Sequence[int] = ()) -> tuple[torch.Tensor, list[torch.Tensor]]:
         return self.visual(pixel_values, keep)
 
 

@@ -44,7 +44,8 @@ def load_rgb(image: ImageInput) -> np.ndarray:
     if arr.shape[0] == 0 or arr.shape[1] == 0:
         raise ValueError(f"image has zero size (shape {arr.shape})")
     if arr.dtype != np.uint8:
-        raise ValueError(f"image array must be uint8 (0..255), got {arr.dtype}; convert with (x * 255).astype(np.uint8)")
+        raise ValueError(f"image array must be uint8 (0..255), got {arr.dtype}; "
+                         "convert with (x * 255).astype(np.uint8)")
     if arr.ndim == 2:
         arr = np.repeat(arr[:, :, None], 3, axis=2)
     return np.ascontiguousarray(arr[:, :, :3])

@@ -12,7 +12,8 @@ RAW_ORDER: tuple[int, ...] = (4, 3, 2, 1, 0)
 
 
 def raw_outputs(logits: torch.Tensor) -> dict[str, torch.Tensor]:
-    """(K, 5, S, S) logits [S_fuse, S1..S4] -> {"outputs.0": S4, ..., "outputs.4": S_fuse}, each (K, 1, S, S) float32."""
+    """(K, 5, S, S) logits [S_fuse, S1..S4] -> {"outputs.0": S4, ..., "outputs.4": S_fuse}, each (K, 1, S, S)
+    float32."""
     if logits.ndim != 4 or logits.shape[1] != 5:
         raise ValueError(f"logits must be (K, 5, S, S), got {tuple(logits.shape)}")
     return {f"outputs.{i}": logits[:, c:c + 1].float().contiguous().cpu() for i, c in enumerate(RAW_ORDER)}

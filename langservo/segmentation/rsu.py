@@ -134,7 +134,8 @@ class RSU4F(_ResidualUBlock):
         self.conv_in = ConvBNReLU(cin, cout)
         self.enc = nn.ModuleList([ConvBNReLU(cout, mid, 1), ConvBNReLU(mid, mid, 2), ConvBNReLU(mid, mid, 4)])
         self.bottom = ConvBNReLU(mid, mid, 8)
-        self.dec = nn.ModuleList([ConvBNReLU(2 * mid, mid, 4), ConvBNReLU(2 * mid, mid, 2), ConvBNReLU(2 * mid, cout, 1)])
+        self.dec = nn.ModuleList([ConvBNReLU(2 * mid, mid, 4), ConvBNReLU(2 * mid, mid, 2),
+                                  ConvBNReLU(2 * mid, cout, 1)])
 
     def refine(self, hx_in: torch.Tensor) -> torch.Tensor:
         skips = []

@@ -56,7 +56,7 @@ def _train(args: argparse.Namespace) -> int:
     print(json.dumps({"step": result.step, "elapsed_s": round(result.elapsed_s, 1), "checkpoint": result.checkpoint,
                       "stopped_early": result.stopped_early}), flush=True)
     if config.export_dir and (not result.stopped_early or args.export or config.export_on_stop):
-        losses = [l for _, l in result.losses[-20:]]
+        losses = [loss for _, loss in result.losses[-20:]]
         device = result.model.device
         info = {
             "step": result.step,

@@ -104,7 +104,7 @@ class TrainConfig:
 
     torch_threads: intra-op threads (1 is several times faster than 2 on a CPU shared with other jobs:
     threads stop waiting on each other). attention: scaled-dot-product backend for training; "auto" = the
-    plain "math" kernel on CPU, whose backward pass is ~5x faster there than the flash kernel's for these
+    plain "math" kernel on CPU, whose backward pass is faster there than the flash kernel's for these
     small heads, and PyTorch's choice on GPU. notes: lines the exported model card repeats under
     "Training" (a run's history that the settings alone do not tell).
 
@@ -165,7 +165,8 @@ class TrainConfig:
         if self.batch_size < 1 or self.micro_batch_size < 1 or self.max_steps < 1:
             raise ValueError("batch_size, micro_batch_size and max_steps must be >= 1")
         if self.prompts_per_image < 1:
-            raise ValueError(f"prompts_per_image must be >= 1 (1 = one task per batch entry), got {self.prompts_per_image}")
+            raise ValueError("prompts_per_image must be >= 1 (1 = one task per batch entry), "
+                             f"got {self.prompts_per_image}")
         self.betas = tuple(float(b) for b in self.betas)  # type: ignore[assignment]
 
     def accumulation(self, world_size: int) -> int:

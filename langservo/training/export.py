@@ -105,7 +105,8 @@ def authors_training_lines(config: TrainConfig, metrics: dict[str, Any]) -> str:
         f"- data: {_data_line(config.data)}, split `{config.data.split}`",
         f"- {metrics.get('train_step')} steps of {_batch_line(config)}, AdamW lr {config.lr}; final training loss "
         f"{_fmt(metrics, 'train_final_loss', '{:.4f}')}",
-        f"- test mIoU {_fmt(metrics, 'test_miou')}, cIoU {_fmt(metrics, 'test_ciou')} (threshold {config.evaluation.threshold})",
+        f"- test mIoU {_fmt(metrics, 'test_miou')}, cIoU {_fmt(metrics, 'test_ciou')} "
+        f"(threshold {config.evaluation.threshold})",
         "",
     ]
     return "\n".join(lines)
@@ -228,7 +229,8 @@ def model_card(model: Any, config: TrainConfig, metrics: dict[str, Any]) -> str:
         f"{tc.get('hidden_size')}, {tc.get('num_hidden_layers')} blocks, vocabulary {tc.get('vocab_size')} "
         "(CLIP-format BPE tokenizer built from the phrase corpus)",
         f"- fusion D = {model.config.fusion_dim}, {model.config.fusion_layers} masked-attention layers; RSU channels "
-        f"{model.config.rsu_channels} (mid {model.config.rsu_mid}); decoder taps blocks {list(model.config.extract_layers)}",
+        f"{model.config.rsu_channels} (mid {model.config.rsu_mid}); "
+        f"decoder taps blocks {list(model.config.extract_layers)}",
         f"- parameters: {s['trainable_params']:,} in all ({s['head_params']:,} fusion + decoder, "
         f"{s['backbone_params']:,} backbone); folder size {metrics.get('folder_mb')} MB",
         "",

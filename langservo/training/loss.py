@@ -65,7 +65,8 @@ def clipu2net_loss(logits: torch.Tensor, target: torch.Tensor, config: LossConfi
     if logits.ndim != 4 or logits.shape[1] != len(OUTPUT_NAMES):
         raise ValueError(f"logits must be (B, 5, S, S), got {tuple(logits.shape)}")
     if target.shape != (logits.shape[0], 1, *logits.shape[2:]):
-        raise ValueError(f"target must be (B, 1, S, S) matching logits {tuple(logits.shape)}, got {tuple(target.shape)}")
+        raise ValueError(f"target must be (B, 1, S, S) matching logits {tuple(logits.shape)}, "
+                         f"got {tuple(target.shape)}")
     logits = logits.float()
     target = target.float()
     total = logits.new_zeros(())

@@ -8,8 +8,8 @@ the same augmentation whichever worker loads it, and a resumed run sees the very
 
 With several prompts per image (``GroupedTrainingView``) the stream runs over images instead of tasks:
 each key brings one image with up to P of its tasks, augmented alike, so that the model encodes the image
-once for all of them (CLIPSeg-style batches: about half of a training step's compute is per image for
-the built-in model, so 4 phrases per image train 1.55x faster per phrase in `bench/train.py`; and tasks
+once for all of them (CLIPSeg-style batches: much of a training step's compute is per image, so
+several phrases per image train faster per phrase, `bench/train.py`; and tasks
 that share an image, like "the mug" and "the handle of the mug", are seen side by side).
 """
 

@@ -20,10 +20,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     f.set_defaults(func=run_fetch)
     c = sub.add_parser("convert", help="an authors' checkpoint -> our model folder, or a model folder -> their format",
                        description="SRC is an authors' checkpoint (.pt/.safetensors) or one of our model folders of "
-                                   "the authors' architecture (e.g. trained with `langservo train` from --model paper).")
+                                   "the authors' architecture "
+                                   "(e.g. trained with `langservo train` from --model paper).")
     c.add_argument("src", help="authors' checkpoint file, or a model folder")
-    c.add_argument("--out", required=True, help="destination: a folder (to ours) or a .pt/.safetensors file (to theirs)")
-    c.add_argument("--clip", default=None, help="CLIP weights when SRC holds none (ViT-B-16.pt, state_dict, HF folder/id)")
+    c.add_argument("--out", required=True,
+                   help="destination: a folder (to ours) or a .pt/.safetensors file (to theirs)")
+    c.add_argument("--clip", default=None,
+                   help="CLIP weights when SRC holds none (ViT-B-16.pt, state_dict, HF folder/id)")
     c.add_argument("--to", choices=("ours", "authors"), default=None,
                    help="target format (default: authors when --out ends in .pt/.safetensors, else ours)")
     c.add_argument("--no-clip", action="store_true", help="leave CLIP's tensors out of the result (decoder only)")

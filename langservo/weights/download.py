@@ -27,7 +27,8 @@ def sha256_of(path: Path) -> str:
 
 
 def _open(url: str, offset: int, timeout: float):
-    request = urllib.request.Request(url, headers={"User-Agent": "langservo", **({"Range": f"bytes={offset}-"} if offset else {})})
+    headers = {"User-Agent": "langservo", **({"Range": f"bytes={offset}-"} if offset else {})}
+    request = urllib.request.Request(url, headers=headers)
     return urllib.request.urlopen(request, timeout=timeout)  # noqa: S310 - https/http URLs of the registry
 
 
