@@ -1,7 +1,9 @@
 """Test helper run as its own process (rospy allows one node per process): records topics to JSON lines,
 publishes a task, or publishes malformed camera images. Used by tests/test_ros_live.py only.
 
-    python tests/ros_probe.py record OUT.jsonl          # commands, results, progress, joints, ground truth
+    python tests/ros_probe.py record OUT.jsonl [--joint] [--overlay]
+        # commands (--joint: Float64MultiArray), results, progress, joints, ground truth; --overlay: the
+        # node's overlays too, the first few saved with their camera frame as OUT-overlayN.npz
     python tests/ros_probe.py task "put the strawberry in the bowl"
     python tests/ros_probe.py badimage ENCODING WIDTH HEIGHT   # 10 Hz until killed
 """
@@ -11,11 +13,14 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections import OrderedDict
+
+import numpy as np
 
 import rospy
 from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 
 TOPICS = {
     "/servo/command": TwistStamped,
@@ -27,7 +32,14 @@ TOPICS = {
 }
 
 
+OVERLAYS = 3  # overlays saved with the camera frame they were drawn on
+
+
 def _summary(msg) -> dict:
+    if isinstance(msg, Float64MultiArray):
+        return {"v": list(msg.data)}
+    if isinstance(msg, Image):
+        return {"stamp": msg.header.stamp.to_sec(), "size": [msg.width, msg.height], "encoding": msg.encoding}
     if isinstance(msg, TwistStamped):
         t = msg.twist
         return {"stamp": msg.header.stamp.to_sec(),
@@ -39,14 +51,36 @@ def _summary(msg) -> dict:
     return {"data": msg.data}
 
 
-def record(path: str) -> None:
+def _pixels(msg: Image) -> np.ndarray:
+    return np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.width, -1)
+
+
+def record(path: str, joint: bool, overlay: bool) -> None:
     out = open(path, "a", buffering=1)
+    frames: OrderedDict[float, np.ndarray] = OrderedDict()  # the newest camera frames by stamp
+    saved = []
 
     def cb(msg, topic):
         out.write(json.dumps({"topic": topic, "t": time.time(), **_summary(msg)}) + "\n")
 
-    for topic, kind in TOPICS.items():
+    def on_frame(msg):
+        frames[msg.header.stamp.to_sec()] = _pixels(msg)
+        while len(frames) > 60:
+            frames.popitem(last=False)
+
+    def on_overlay(msg):
+        cb(msg, "/langservo/overlay")
+        frame = frames.get(msg.header.stamp.to_sec())
+        if len(saved) < OVERLAYS and frame is not None:
+            saved.append(path.replace(".jsonl", f"-overlay{len(saved)}.npz"))
+            np.savez(saved[-1], overlay=_pixels(msg), frame=frame)
+
+    topics = dict(TOPICS, **({"/servo/command": Float64MultiArray} if joint else {}))
+    for topic, kind in topics.items():
         rospy.Subscriber(topic, kind, cb, callback_args=topic, queue_size=100, tcp_nodelay=True)
+    if overlay:  # the node draws overlays only while someone subscribes
+        for topic, fn in (("/camera/color/image_raw", on_frame), ("/langservo/overlay", on_overlay)):
+            rospy.Subscriber(topic, Image, fn, queue_size=5, buff_size=2 ** 24, tcp_nodelay=True)
     out.write(json.dumps({"topic": "probe", "t": time.time(), "data": "ready"}) + "\n")
     rospy.spin()
 
@@ -74,7 +108,7 @@ if __name__ == "__main__":
     what = sys.argv[1]
     rospy.init_node(f"probe_{what}", anonymous=True, disable_signals=False)
     if what == "record":
-        record(sys.argv[2])
+        record(sys.argv[2], "--joint" in sys.argv[3:], "--overlay" in sys.argv[3:])
     elif what == "task":
         task(sys.argv[2])
     else:

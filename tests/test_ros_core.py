@@ -9,6 +9,7 @@ from langservo.ros.config import NodeConfig, SimRobotConfig, from_params
 from langservo.ros.convert import (
     ImageFields,
     ImageFormatError,
+    compressed_from_rgb,
     depth_from_fields,
     fields_from_array,
     rgb_from_compressed,
@@ -58,6 +59,21 @@ def test_wrong_size_and_bad_jpeg() -> None:
         rgb_from_fields(fields_from_array(np.zeros((4, 4, 3), np.uint8)), expected=(8, 8))
     with pytest.raises(ImageFormatError, match="does not decode"):
         rgb_from_compressed(b"not a jpeg", "jpeg")
+
+
+def test_compressed_images_round_trip_as_image_transport_writes_them() -> None:
+    rgb = np.zeros((24, 32, 3), np.uint8)
+    rgb[4:12, 6:20] = (200, 30, 10)  # a red block: channel order survives the BGR encoding
+    data, fmt = compressed_from_rgb(rgb, "png")
+    assert fmt == "rgb8; png compressed bgr8" and np.array_equal(rgb_from_compressed(data, fmt), rgb)
+    data, fmt = compressed_from_rgb(rgb, "jpeg")
+    assert fmt.startswith("rgb8; jpeg")
+    back = rgb_from_compressed(data, fmt).astype(int)  # lossy (chroma at edges), but the same picture
+    assert np.abs(back[8, 13] - rgb[8, 13]).max() < 20 and np.abs(back - rgb).mean() < 8
+    with pytest.raises(ValueError, match="compressed format"):
+        compressed_from_rgb(rgb, "webp")
+    with pytest.raises(ValueError, match="compressed_format"):
+        SimRobotConfig(compressed_format="bmp")
 
 
 def _channel(clock: Clock, sent: list) -> tuple[CommandChannel, FrameBuffer]:

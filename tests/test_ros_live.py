@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("rospy")
@@ -53,9 +54,13 @@ class Ros:
         self.start("roscore", ["roscore", "-p", str(port)])
         self._wait_master()
         self.record = tmp / "record.jsonl"
-        self.start("recorder", [sys.executable, str(PROBE), "record", str(self.record)])
         self._offset = 0
         self.rows: list[dict] = []
+
+    def start_recorder(self, *flags: str) -> None:
+        """tests/ros_probe.py recording (flags: --joint, --overlay), once it subscribed."""
+        self.start("recorder", [sys.executable, str(PROBE), "record", str(self.record), *flags])
+        self.wait_for(lambda x: x["topic"] == "probe", 30, "the recorder")
 
     def start(self, name: str, argv: list[str]) -> subprocess.Popen:
         log = open(self.tmp / f"{name}.log", "w")
@@ -149,7 +154,6 @@ class Ros:
 def ros(tmp_path: Path):
     r = Ros(tmp_path)
     try:
-        r.wait_for(lambda x: x["topic"] == "probe", 30, "the recorder")
         yield r
     finally:
         r.close()
@@ -160,7 +164,8 @@ def ros(tmp_path: Path):
 FAULT_SIM = ["_image_size:=96"]
 
 
-def _start(ros: Ros, node_args: list[str] = (), sim_args: list[str] = FAULT_SIM) -> None:
+def _start(ros: Ros, node_args: list[str] = (), sim_args: list[str] = FAULT_SIM, record: tuple[str, ...] = ()) -> None:
+    ros.start_recorder(*record)
     ros.langservo("sim", "sim", SIM_ARGS + list(sim_args))
     ros.langservo("node", "node", NODE_ARGS + list(node_args))
     ros.wait_for(lambda r: r["topic"] == "/joint_states", 120, "the sim's joint states")
@@ -254,3 +259,49 @@ def test_malformed_images_are_logged_zero_the_command_and_do_not_crash(ros: Ros)
     assert "malformed camera image" in log and "mono16" in log and "expects 96x96" in log
     assert ros.procs["node"].poll() is None
     assert "no task ran" in ros.service("/langservo/cancel")
+
+
+def test_compressed_camera_and_the_overlay_image(ros: Ros) -> None:
+    # The node takes only sensor_msgs/CompressedImage (JPEG from the sim, as image_transport publishes it): servo
+    # steps happen only if those frames arrive and decode. The overlay is drawn on the frame it is stamped with.
+    _start(ros, ["_compressed:=true", "_max_image_age:=2.0"], record=("--overlay",))
+    ros.send_task()
+    ros.grasp_steps(3)
+    overlays = [ros.tmp / f"record-overlay{k}.npz" for k in range(3)]
+    ros.wait_for(lambda _r: all(p.exists() for p in overlays), 30, "three overlays with their camera frames")
+    assert "/camera/color/image_raw/compressed" in ros.log("node")
+    for path in overlays:
+        with np.load(path) as z:
+            overlay, frame = z["overlay"], z["frame"]
+        scale = overlay.shape[0] // frame.shape[0]
+        assert scale >= 1 and overlay.shape == (frame.shape[0] * scale, frame.shape[1] * scale, 3)
+        # Pixel centres of the upscaled overlay against the raw frame: JPEG changes a pixel by a few levels, the
+        # drawn masks, features and error text change many pixels by far more.
+        drawn = np.abs(overlay[scale // 2::scale, scale // 2::scale].astype(int) - frame.astype(int)).max(axis=2) > 60
+        assert 0.02 < drawn.mean() < 0.9, f"{path.name}: {drawn.mean():.3f} of the pixels drawn on"
+    assert "cancelled the running task" in ros.service("/langservo/cancel")
+    assert ros.result(30)["reason"].startswith("cancelled"), ros.rows[-5:]
+
+
+PANDA_JOINTS = [f"panda_joint{k}" for k in range(1, 8)]
+
+
+def test_joint_space_commands_move_the_arm_as_commanded(ros: Ros) -> None:
+    # Float64MultiArray joint velocities (ros_control's JointGroupVelocityController) to the sim in joint space.
+    _start(ros, ["_control_space:=joint", f"_joint_names:=[{','.join(PANDA_JOINTS)}]", "_max_image_age:=2.0"],
+           ["_control_space:=joint", "_dead_man:=1.0", *FAULT_SIM], record=("--joint",))
+    ros.send_task()
+    ros.grasp_steps(8)
+    assert "cancelled the running task" in ros.service("/langservo/cancel")
+    ros.result(30)
+    time.sleep(1.0)
+    commands = ros.topic("/servo/command")
+    assert commands and all(len(r["v"]) == 7 for r in commands)
+    assert any(_moving(r) for r in commands), "no moving joint command"
+    # What the arm did against what it was told: the commands held from each to the next, over the joints.
+    commanded = np.zeros(7)
+    for a, b in zip(commands, commands[1:]):
+        commanded += np.asarray(a["v"]) * min(b["t"] - a["t"], 1.0)
+    states = [r for r in ros.topic("/joint_states") if commands[0]["t"] <= r["t"] <= commands[-1]["t"] + 1.0]
+    moved = np.asarray(states[-1]["q"][:7]) - np.asarray(states[0]["q"][:7])
+    assert np.linalg.norm(moved - commanded) < 0.3 * np.linalg.norm(commanded), (moved, commanded)

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from langservo.ros.convert import COMPRESSED_FORMATS
+
 PERCEPTIONS = ("model", "classical", "oracle")
 CONTROL_SPACES = ("cartesian", "joint")
 CARTESIAN_AXES = ("vx", "vy", "vz", "wx", "wy", "wz")
@@ -135,12 +137,15 @@ class SimRobotConfig:
     command_topic: str = "servo/command"
     gripper_service: str = "gripper"
     camera_frame: str = "camera_color_optical_frame"
+    compressed_format: str = "jpeg"  # of image_topic + "/compressed", encoded only while someone subscribes
     test_masks: bool = False  # TEST ONLY: publish ground-truth label masks on ~test/masks (+ ~test/legend)
 
     def __post_init__(self) -> None:
         _check(self.control_space in CONTROL_SPACES,
                f"~control_space must be one of {CONTROL_SPACES}, got {self.control_space!r}")
         _check(self.view in ("", "top", "front"), f"~view must be top, front or empty, got {self.view!r}")
+        _check(self.compressed_format in COMPRESSED_FORMATS,
+               f"~compressed_format must be one of {COMPRESSED_FORMATS}, got {self.compressed_format!r}")
         _check(self.image_size >= 32, f"~image_size must be >= 32 px, got {self.image_size}")
         for name in ("camera_rate", "joint_state_rate", "dead_man"):
             _check(float(getattr(self, name)) > 0, f"~{name} must be > 0, got {getattr(self, name)}")

@@ -94,6 +94,22 @@ def fields_from_array(image: np.ndarray, encoding: str | None = None) -> ImageFi
     return ImageFields(h, w, encoding, 0, w * channels * arr.dtype.itemsize, arr.tobytes())
 
 
+COMPRESSED_FORMATS = ("jpeg", "png")
+
+
+def compressed_from_rgb(rgb: np.ndarray, fmt: str = "jpeg") -> tuple[bytes, str]:
+    """(data, format string) of a sensor_msgs/CompressedImage holding (H, W, 3) uint8 RGB, the way
+    image_transport's compressed plugin writes them ("rgb8; jpeg compressed bgr8")."""
+    import cv2
+
+    if fmt not in COMPRESSED_FORMATS:
+        raise ValueError(f"compressed format must be one of {COMPRESSED_FORMATS}, got {fmt!r}")
+    ok, buf = cv2.imencode("." + ("jpg" if fmt == "jpeg" else fmt), np.ascontiguousarray(rgb[:, :, ::-1]))
+    if not ok:
+        raise ImageFormatError(f"image of shape {rgb.shape} does not encode as {fmt}")
+    return buf.tobytes(), f"rgb8; {fmt} compressed bgr8"
+
+
 def rgb_from_compressed(data: bytes, fmt: str = "") -> np.ndarray:
     """(H, W, 3) uint8 RGB of a sensor_msgs/CompressedImage's JPEG/PNG bytes."""
     import cv2

@@ -8,7 +8,13 @@ from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from langservo.ros.convert import ImageFields, fields_from_array, rgb_from_compressed, rgb_from_fields
+from langservo.ros.convert import (
+    ImageFields,
+    compressed_from_rgb,
+    fields_from_array,
+    rgb_from_compressed,
+    rgb_from_fields,
+)
 
 
 def fields(msg: Image) -> ImageFields:
@@ -33,6 +39,13 @@ def image_msg(array: np.ndarray, stamp: rospy.Time, frame_id: str, encoding: str
     f = fields_from_array(array, encoding)
     msg = Image(height=f.height, width=f.width, encoding=f.encoding, is_bigendian=f.is_bigendian, step=f.step,
                 data=f.data)
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    return msg
+
+
+def compressed_msg(rgb: np.ndarray, stamp: rospy.Time, frame_id: str, fmt: str = "jpeg") -> CompressedImage:
+    data, format_string = compressed_from_rgb(rgb, fmt)
+    msg = CompressedImage(format=format_string, data=data)
     msg.header.stamp, msg.header.frame_id = stamp, frame_id
     return msg
 

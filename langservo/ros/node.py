@@ -66,7 +66,12 @@ class ServoNode:
         self._timer = rospy.Timer(rospy.Duration(1.0 / c.control_rate), lambda _e: self.channel.tick())
         rospy.on_shutdown(self._on_shutdown)
         rospy.loginfo(f"langservo node ready: {c.control_space} commands on {self._cmd_pub.resolved_name}, "
-                      f"camera {rospy.resolve_name(c.image_topic)}, perception {c.perception}")
+                      f"camera {rospy.resolve_name(self.image_topic)}, perception {c.perception}")
+
+    @property
+    def image_topic(self) -> str:
+        """The camera topic subscribed: image_transport's compressed topic beside the raw one when asked."""
+        return self.cfg.image_topic + ("/compressed" if self.cfg.compressed else "")
 
     # --- set-up ---------------------------------------------------------------------------------
     def _perception(self) -> Any:
@@ -82,17 +87,18 @@ class ServoNode:
 
     def _subscribe(self) -> None:
         c = self.cfg
-        if c.compressed:
-            rospy.Subscriber(c.image_topic + "/compressed", CompressedImage, self._on_image, queue_size=1)
-        else:
-            rospy.Subscriber(c.image_topic, Image, self._on_image, queue_size=1, buff_size=2 ** 24)
+        # tcp_nodelay: a frame's last TCP segment must not wait for the previous one's ACK (Nagle); the
+        # servo waits for a fresh frame after every motion, so each frame's delay is a step's delay.
+        fast = {"buff_size": 2 ** 24, "tcp_nodelay": True}
+        rospy.Subscriber(self.image_topic, CompressedImage if c.compressed else Image, self._on_image, queue_size=1,
+                         **fast)
         if c.depth_topic:
-            rospy.Subscriber(c.depth_topic, Image, self._on_depth, queue_size=2, buff_size=2 ** 24)
+            rospy.Subscriber(c.depth_topic, Image, self._on_depth, queue_size=2, **fast)
         if c.camera_info_topic:
             rospy.Subscriber(c.camera_info_topic, CameraInfo, self._on_info, queue_size=1)
-        rospy.Subscriber(c.joint_states_topic, JointState, self._on_joints, queue_size=5)
+        rospy.Subscriber(c.joint_states_topic, JointState, self._on_joints, queue_size=5, tcp_nodelay=True)
         if self.masks is not None:
-            rospy.Subscriber(c.masks_topic, Image, self._on_masks, queue_size=5, buff_size=2 ** 24)
+            rospy.Subscriber(c.masks_topic, Image, self._on_masks, queue_size=5, **fast)
             rospy.Subscriber(c.masks_legend_topic, String, self._on_legend, queue_size=1)
         rospy.Subscriber("~task", String, self._on_task, queue_size=1)
 
@@ -101,7 +107,7 @@ class ServoNode:
         try:
             rgb = msgs.rgb_of(msg, self.cfg.expected_size)
         except ImageFormatError as exc:
-            rospy.logerr(f"malformed camera image on {rospy.resolve_name(self.cfg.image_topic)}: {exc}")
+            rospy.logerr(f"malformed camera image on {rospy.resolve_name(self.image_topic)}: {exc}")
             self.channel.zero(f"malformed camera image: {exc}")
             return
         stamp = msg.header.stamp.to_sec()
@@ -214,7 +220,9 @@ class ServoNode:
         if self._overlay_pub.get_num_connections() > 0:
             from langservo.pipeline.video import overlay_frame
 
-            self._overlay_pub.publish(msgs.image_msg(overlay_frame(event), rospy.Time.now(), self.cfg.command_frame))
+            frame = self.env.frame  # stamped as the camera frame it was drawn on, as derived images are
+            stamp = rospy.Time.from_sec(frame.stamp) if frame is not None else rospy.Time.now()
+            self._overlay_pub.publish(msgs.image_msg(overlay_frame(event), stamp, self.cfg.command_frame))
 
     def _on_stage(self, stage: Any) -> None:
         self._progress({"event": "stage", **stage_summary(stage.to_dict())})

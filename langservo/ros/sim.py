@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import rospy
 from geometry_msgs.msg import TwistStamped
-from sensor_msgs.msg import CameraInfo, Image, JointState
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, SetBoolResponse, Trigger, TriggerResponse
 
@@ -57,6 +57,8 @@ class SimRobotNode:
         self.camera_on = True
         self._jobs: queue.Queue[tuple[Callable[[], Any], list[Any], threading.Event]] = queue.Queue()
         self._image_pub = rospy.Publisher(cfg.image_topic, Image, queue_size=1)
+        # image_transport's layout: the same frames JPEG/PNG-compressed beside the raw topic.
+        self._compressed_pub = rospy.Publisher(cfg.image_topic + "/compressed", CompressedImage, queue_size=1)
         self._depth_pub = rospy.Publisher(cfg.depth_topic, Image, queue_size=1)
         self._info_pub = rospy.Publisher(cfg.camera_info_topic, CameraInfo, queue_size=1)
         self._joint_pub = rospy.Publisher(cfg.joint_states_topic, JointState, queue_size=5)
@@ -132,7 +134,7 @@ class SimRobotNode:
             last = now
             if now >= next_frame:
                 if self.camera_on:
-                    self._publish_frame()
+                    self._publish_frame(now)
                 next_frame = max(next_frame + 1.0 / cfg.camera_rate, now)
             if now >= next_joints:
                 self._publish_joints(now)
@@ -178,8 +180,10 @@ class SimRobotNode:
             robot.solve_ik(robot.hand_from_camera(self._ref), iterations=3, restarts=1)
             self.world.step_time(dt / n)
 
-    def _publish_frame(self) -> None:
-        stamp = rospy.Time.now()  # the state's time: physics has advanced to now, the render follows
+    def _publish_frame(self, now: float) -> None:
+        """Camera frames stamped `now`, the wall time the physics has advanced to: a command the node sends
+        after `now` is not executed in this frame yet, so the stamp must not claim a later state."""
+        stamp = rospy.Time.from_sec(now)
         obs = self.world.observe()
         self.env._obs = obs  # the scene's masks and checks refer to this frame
         frame = self.cfg.camera_frame
@@ -192,6 +196,8 @@ class SimRobotNode:
                 labels[self.world.mask_for(phrase, obs)] |= np.uint8(1 << bit)
             self._mask_pub.publish(msgs.image_msg(labels, stamp, frame, "mono8"))
         self._image_pub.publish(msgs.image_msg(obs.rgb, stamp, frame, "rgb8"))
+        if self._compressed_pub.get_num_connections() > 0:
+            self._compressed_pub.publish(msgs.compressed_msg(obs.rgb, stamp, frame, self.cfg.compressed_format))
 
     def _publish_joints(self, now: float) -> None:
         """Joint states stamped `now`, the wall time the physics has advanced to (the dead-man test reads
