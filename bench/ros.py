@@ -67,25 +67,28 @@ def in_process(paced: bool) -> dict:
     return {"success": r.success, "rate_hz": _rate(steps)}
 
 
-def through_ros(timeout: float = 400) -> dict:
+def _ros_argv(port: int, record: Path, sim_args: list[str]) -> list[list[str]]:
+    cli = [sys.executable, "-m", "langservo.cli", "ros"]
+    return [["roscore", "-p", str(port)],
+            cli + ["sim", "_task:=pp01", "_seed:=1", "_view:=top", "_test_masks:=true", *sim_args],
+            cli + ["node", "_perception:=oracle", "_test_oracle:=true", "_masks_topic:=/langservo_sim/test/masks",
+                   "_masks_legend_topic:=/langservo_sim/test/legend",
+                   "_depth_topic:=camera/aligned_depth_to_color/image_raw",
+                   "_view_service:=/langservo_sim/view_place_target"],
+            [sys.executable, str(REPO / "tests" / "ros_probe.py"), "record", str(record)]]
+
+
+def through_ros(sim_args: list[str], timeout: float = 400) -> dict:
     with TemporaryDirectory() as tmp:
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
         env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1", ROS_HOME=tmp,
                    ROS_LOG_DIR=tmp, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
-        cli = [sys.executable, "-m", "langservo.cli", "ros"]
-        argv = [["roscore", "-p", str(port)],
-                cli + ["sim", "_task:=pp01", "_seed:=1", "_view:=top", "_test_masks:=true"],
-                cli + ["node", "_perception:=oracle", "_test_oracle:=true", "_masks_topic:=/langservo_sim/test/masks",
-                       "_masks_legend_topic:=/langservo_sim/test/legend",
-                       "_depth_topic:=camera/aligned_depth_to_color/image_raw",
-                       "_view_service:=/langservo_sim/view_place_target"]]
         record = Path(tmp) / "record.jsonl"
-        argv.append([sys.executable, str(REPO / "tests" / "ros_probe.py"), "record", str(record)])
         procs = []
         try:
-            for a in argv:
+            for a in _ros_argv(port, record, sim_args):
                 procs.append(subprocess.Popen(a, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                               start_new_session=True))
                 time.sleep(3.0)
@@ -113,15 +116,32 @@ def through_ros(timeout: float = 400) -> dict:
     return {"success": result["success"], "reason": result["reason"], "rate_hz": _rate(steps)}
 
 
+def _ratio(a: float, b: float) -> float | None:
+    return round(a / b, 3) if b else None
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="rounds of the three runs, interleaved so that the machine's load falls on each alike")
+    ap.add_argument("--camera-rate", type=float, default=None,
+                    help="the simulated camera's frame rate (Hz; default: `langservo ros sim`'s ~camera_rate)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    res = {"in_process": in_process(False), "in_process_paced": in_process(True), "ros": through_ros()}
-    ros = res["ros"]["rate_hz"]
-    res["ratio_to_in_process"] = round(ros / res["in_process"]["rate_hz"], 3) if res["in_process"]["rate_hz"] else None
-    res["ratio_to_paced"] = round(ros / res["in_process_paced"]["rate_hz"], 3) if res["in_process_paced"]["rate_hz"] else None
-    print(json.dumps(res, indent=None if args.json else 2))
+    if args.repeats < 1:
+        ap.error(f"--repeats must be >= 1, got {args.repeats}")
+    sim_args = [] if args.camera_rate is None else [f"_camera_rate:={args.camera_rate}"]
+    rounds = []
+    for _ in range(args.repeats):
+        res = {"in_process": in_process(False), "in_process_paced": in_process(True), "ros": through_ros(sim_args)}
+        ros = res["ros"]["rate_hz"]
+        res["ratio_to_in_process"] = _ratio(ros, res["in_process"]["rate_hz"])
+        res["ratio_to_paced"] = _ratio(ros, res["in_process_paced"]["rate_hz"])
+        rounds.append(res)
+        print(json.dumps(res, indent=None if args.json else 2), flush=True)
+    if args.repeats > 1:
+        summary = {k: sorted(r[k] for r in rounds if r[k] is not None) for k in ("ratio_to_in_process", "ratio_to_paced")}
+        print(json.dumps({"ratios": summary}, indent=None if args.json else 2))
     return 0
 
 
