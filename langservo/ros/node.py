@@ -124,7 +124,11 @@ class ServoNode:
         except ImageFormatError as exc:
             rospy.logerr_throttle(5.0, f"depth image ignored: {exc}")
             return
-        self._depths[msg.header.stamp.to_sec()] = depth
+        stamp = msg.header.stamp.to_sec()
+        self._depths[stamp] = depth
+        newest = self.frames.newest()
+        if newest is not None and newest.stamp == stamp and depth.shape == newest.rgb.shape[:2]:
+            newest.depth = depth  # the colour frame came first (cameras publish both, in either order)
         for old in sorted(self._depths)[:-5]:
             self._depths.pop(old, None)
 

@@ -182,20 +182,22 @@ class SimRobotNode:
 
     def _publish_frame(self, now: float) -> None:
         """Camera frames stamped `now`, the wall time the physics has advanced to: a command the node sends
-        after `now` is not executed in this frame yet, so the stamp must not claim a later state."""
+        after `now` is not executed in this frame yet, so the stamp must not claim a later state. The colour
+        image goes first: the servo waits for it, depth and masks are matched to it by stamp."""
         stamp = rospy.Time.from_sec(now)
         obs = self.world.observe()
         self.env._obs = obs  # the scene's masks and checks refer to this frame
         frame = self.cfg.camera_frame
         cam = self.world.camera
-        self._depth_pub.publish(msgs.image_msg(obs.depth.astype(np.float32), stamp, frame, "32FC1"))
-        self._info_pub.publish(msgs.camera_info_msg(cam.intrinsics, cam.width, cam.height, stamp, frame))
+        self._image_pub.publish(msgs.image_msg(obs.rgb, stamp, frame, "rgb8"))
         if self._mask_pub is not None:
             labels = np.zeros(obs.rgb.shape[:2], np.uint8)
             for phrase, bit in self.legend.items():
                 labels[self.world.mask_for(phrase, obs)] |= np.uint8(1 << bit)
             self._mask_pub.publish(msgs.image_msg(labels, stamp, frame, "mono8"))
-        self._image_pub.publish(msgs.image_msg(obs.rgb, stamp, frame, "rgb8"))
+        if self._depth_pub.get_num_connections() > 0:
+            self._depth_pub.publish(msgs.image_msg(obs.depth.astype(np.float32), stamp, frame, "32FC1"))
+        self._info_pub.publish(msgs.camera_info_msg(cam.intrinsics, cam.width, cam.height, stamp, frame))
         if self._compressed_pub.get_num_connections() > 0:
             self._compressed_pub.publish(msgs.compressed_msg(obs.rgb, stamp, frame, self.cfg.compressed_format))
 
