@@ -217,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(out))
     else:
         print(f"starts: {out['starts']}  (p2p < 1 px, par < 0.01)")
-        print(f"UIBVS clean   : {out['convergence_rate']:.1%} converged, median {out['median_iterations']:.0f} iterations"
+        print(f"UIBVS clean   : {out['convergence_rate']:.1%} converged, "
+              f"median {out['median_iterations']:.0f} iterations"
               f" (+{out['median_exploration_moves']:.0f} exploration moves)")
         print(f"UIBVS noisy   : {out['convergence_rate_noisy']:.1%} converged (1 px noise, 10% drops), "
               f"median {out['median_iterations_noisy']:.0f} iterations")

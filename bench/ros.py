@@ -140,7 +140,8 @@ def main() -> int:
         rounds.append(res)
         print(json.dumps(res, indent=None if args.json else 2), flush=True)
     if args.repeats > 1:
-        summary = {k: sorted(r[k] for r in rounds if r[k] is not None) for k in ("ratio_to_in_process", "ratio_to_paced")}
+        summary = {k: sorted(r[k] for r in rounds if r[k] is not None)
+                   for k in ("ratio_to_in_process", "ratio_to_paced")}
         print(json.dumps({"ratios": summary}, indent=None if args.json else 2))
     return 0
 

@@ -231,7 +231,8 @@ def bf16_agreement(model: CLIPU2Net, image: np.ndarray) -> dict[str, float | str
 def report(res: dict[str, float | int | str | None]) -> None:
     """The human-readable summary of `res`."""
     p = res["auto_precision"]
-    print(f"CLIPU2Net @ {res['image_size']} px, {res['trainable_params']:,} trainable params, {res['threads']} threads, "
+    print(f"CLIPU2Net @ {res['image_size']} px, {res['trainable_params']:,} trainable params, "
+          f"{res['threads']} threads, "
           f"median of {res['repeats']}; precision auto = {p} (native bf16: {res['native_bf16']}); "
           f"load avg {res['load_avg_1min']}")
     print(f"  vision encoder fp32       {res['vision_fp32_ms']:8.1f} ms  ({res['vision_gflop']:.1f} GFLOP, "
@@ -241,12 +242,14 @@ def report(res: dict[str, float | int | str | None]) -> None:
         print(f"  bf16 GEMM rate            {res['gemm_bf16_gflops']:8.1f} GFLOP/s; vision encoder bf16 "
               f"{res['vision_bf16_ms']:.1f} ms ({100 * res['vision_fraction_of_limit_bf16']:.0f}% of it)")
     print(f"  fusion + decoder ({p})    {res['decoder_ms']:8.1f} ms  (K=4 prompts: {res['decoder_k4_ms']:.1f} ms)")
-    print(f"  end to end fp32           {res['fp32_ms']:8.1f} ms  (CLIPSeg peer @ 352 fp32 {res['clipseg_fp32_ms']:.1f} ms: "
+    print(f"  end to end fp32           {res['fp32_ms']:8.1f} ms  "
+          f"(CLIPSeg peer @ 352 fp32 {res['clipseg_fp32_ms']:.1f} ms: "
           f"{res['fp32_over_clipseg_fp32']:.2f}x; target <= 1.0)")
     print(f"  end to end {p} (auto)     {res['auto_ms']:8.1f} ms  (CLIPSeg peer {p} {res['clipseg_auto_ms']:.1f} ms: "
           f"{res['auto_over_clipseg_auto']:.2f}x)")
     if p == "bf16":
-        print(f"  bf16 / fp32               {res['bf16_over_fp32']:8.2f}x; bf16 vs fp32 mask IoU {res['bf16_mask_iou']:.3f} "
+        print(f"  bf16 / fp32               {res['bf16_over_fp32']:8.2f}x; "
+              f"bf16 vs fp32 mask IoU {res['bf16_mask_iou']:.3f} "
               f"(target >= 0.95; {res['bf16_mask_iou_source']})")
     print(f"  K=1 / 2 / 4 prompts {p}   {res['k1_ms']:.1f} / {res['k2_ms']:.1f} / {res['k4_ms']:.1f} ms "
           f"({res['k4_over_k1']:.2f}x; target <= 1.6; {res['extra_prompt_ms']:.1f} ms per extra prompt)")

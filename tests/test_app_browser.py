@@ -65,7 +65,8 @@ def server(tmp_path_factory):
     env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
            "GRADIO_ANALYTICS_ENABLED": "False", "GRADIO_TEMP_DIR": str(folder / "gradio")}
     with log.open("w") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "langservo.cli", "app", "--port", str(port), "--max-upload-mb", "1"],
+        proc = subprocess.Popen([sys.executable, "-m", "langservo.cli", "app", "--port", str(port),
+                                 "--max-upload-mb", "1"],
                                 cwd=folder, env=env, stdout=out, stderr=subprocess.STDOUT)
     try:
         url = f"http://127.0.0.1:{port}/"

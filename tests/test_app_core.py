@@ -113,7 +113,8 @@ def test_run_options_and_task_choice(tmp_path):
     with pytest.raises(core.AppError, match="image size"):
         RunOptions(image_size=100)
     args = RunOptions("oracle", None, 3, "front", 224).args()
-    assert (args.perception, args.seed, args.view, args.image_size, args.planner) == ("oracle", 3, "front", 224, "rules")
+    assert ((args.perception, args.seed, args.view, args.image_size, args.planner)
+            == ("oracle", 3, "front", 224, "rules"))
     job = RunJob("juggle three oranges", RunOptions(), tmp_path).start()
     assert job.wait(120)
     assert "cannot plan" in job.outcome() and "stopped before the robot moved" in job.outcome()

@@ -20,7 +20,8 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 def files(tmp_path_factory):
     """A random tiny authors' model, its decoder checkpoint and its CLIP file (OpenAI names, float16)."""
     torch.manual_seed(0)
-    model = AuthorsCLIPU2Net(AuthorsConfig(clip=ARCH, d_model=32, n_channels=32, mid_channels=8, fusion_layers=2)).eval()
+    model = AuthorsCLIPU2Net(AuthorsConfig(clip=ARCH, d_model=32, n_channels=32, mid_channels=8,
+                                           fusion_layers=2)).eval()
     from langservo.segmentation.authors_io import write_authors_checkpoint
 
     root = tmp_path_factory.mktemp("authors")

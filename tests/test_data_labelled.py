@@ -125,7 +125,8 @@ def test_parts_own_phrases_and_the_phrase_file(tmp_path):
     drawn = {ds.sample(3, rng).phrase for _ in range(20)}
     assert drawn == {"the blue bowl", "the bowl on the right"}  # training draws the instance's phrases
     book = tmp_path / "phrases.yaml"
-    book.write_text("mug: [the coffee mug, the cup]\nhandle: ['the handle of the {parent}', 'where to hold the {parent}']\n")
+    book.write_text("mug: [the coffee mug, the cup]\n"
+                    "handle: ['the handle of the {parent}', 'where to hold the {parent}']\n")
     ds = COCODataset(images, annotations=str(ann), phrases=str(book), templates=False)
     assert {ds[i].phrase for i in range(len(ds))} == {"the coffee mug", "the handle of the mug", "the bowl",
                                                       "the blue bowl"}
@@ -246,7 +247,8 @@ def test_missing_coco_image_file_is_named(tmp_path):
 
 
 @pytest.mark.parametrize("shape,message", [
-    (_shape("mug", [[10, 10], [80, 10], [80, 30]]), r"shape 0 \('mug'\): the point \(80.0, 10.0\) is outside the 60x40"),
+    (_shape("mug", [[10, 10], [80, 10], [80, 30]]),
+     r"shape 0 \('mug'\): the point \(80.0, 10.0\) is outside the 60x40"),
     (_shape("mug", [[10, 10], [20, 10], [30, 10]]), r"shape 0 \('mug'\): the mask is empty"),
     (_shape("mug", [[10, 10], [20, 20]], "line"), r"shape 0 \('mug'\): shape_type 'line' has no area"),
     (_shape("handle", [[30, 15], [35, 24]], "rectangle", parent="cup"),

@@ -21,7 +21,8 @@ ROOT = Path(__file__).resolve().parent.parent
 @pytest.fixture(scope="module")
 def start(tmp_path_factory):
     """A tiny random model folder whose tokenizer was built on the photo's and the drawn scene's phrases."""
-    corpus = [f"the {n.replace('_', ' ')}" for n in arc2017()["names"]] + ["the mug", "the handle of the mug", "the bowl"]
+    corpus = ([f"the {n.replace('_', ' ')}" for n in arc2017()["names"]]
+              + ["the mug", "the handle of the mug", "the bowl"])
     return tiny_model(tmp_path_factory.mktemp("start"), corpus)[1]
 
 
@@ -60,7 +61,8 @@ def test_finetune_on_the_photo_exports_a_model_that_eval_reads(start, tmp_path, 
     assert metrics["train_step"] == 3 and metrics["all_tasks"] == 8 and metrics["all_negative_tasks"] == 2
     assert 0.0 <= metrics["all_miou"] <= 1.0
     card = (export / "MODEL_CARD.md").read_text()
-    assert f"`{images}` with `{ann}` (labelled photos, COCO instances)" in card and "fine-tuned it on labelled photos" in card
+    assert (f"`{images}` with `{ann}` (labelled photos, COCO instances)" in card
+            and "fine-tuned it on labelled photos" in card)
     # the backbone is frozen: its tensors are those of the start; the decoder learned
     before = safetensors.torch.load_file(str(start / "model.safetensors"))
     after = safetensors.torch.load_file(str(export / "model.safetensors"))

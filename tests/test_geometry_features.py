@@ -224,7 +224,8 @@ def test_features_are_read_only_and_serialisable():
     d = f.to_dict()
     assert d["lost"] is False and len(d["line"]) == 3 and d["point"] == f.point.tolist()
     with pytest.raises(ValueError, match="shape"):
-        SaliencyFeatures(point=np.zeros(3), line=np.zeros(3), angle=0.0, endpoints=np.zeros((2, 2)), elongation=1.0, area=1.0, confidence=1.0)
+        SaliencyFeatures(point=np.zeros(3), line=np.zeros(3), angle=0.0, endpoints=np.zeros((2, 2)), elongation=1.0,
+                         area=1.0, confidence=1.0)
 
 
 def test_boolean_masks_work_like_binary_maps():

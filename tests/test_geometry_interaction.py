@@ -32,7 +32,8 @@ def bar(cu: float, cv: float, theta: float, length: float = 30.0, width: float =
 
 
 GRIP = [ConstraintSpec("p2p"), ConstraintSpec("par")]
-PLACE = [ConstraintSpec("p2p", source="carried"), ConstraintSpec("l2l", source="carried"), ConstraintSpec("par", source="carried")]
+PLACE = [ConstraintSpec("p2p", source="carried"), ConstraintSpec("l2l", source="carried"),
+         ConstraintSpec("par", source="carried")]
 
 
 def test_object_gripper_errors_match_direct_computation():
@@ -122,7 +123,8 @@ def test_every_suite_row_builds_its_interactions():
         assert grasp.errors(bar(30, 30, 0.7)) is not None
         if row.place_specs():
             assert isinstance(make_interaction(None, row.place_specs(), (W, H)), ObjectObjectInteraction)
-            place = make_interaction("object-object", row.place_specs(), (W, H), features=FeatureConfig(largest_component=True))
+            place = make_interaction("object-object", row.place_specs(), (W, H),
+                                     features=FeatureConfig(largest_component=True))
             err = place.errors(bar(30, 30, 0.7), bar(40, 50, 1.5, length=16))
             assert err is not None and err.vector.shape == (place.dim,)
 

@@ -10,8 +10,6 @@ from pathlib import Path
 
 import pytest
 
-from langservo.segmentation.config import CLIPU2NetConfig
-
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -35,7 +35,8 @@ class ChatServer:
                 if self.path != "/v1/chat/completions":
                     status, payload, delay = 404, {"error": f"no route {self.path}"}, 0.0
                 else:
-                    status, payload, delay = server.answers.pop(0) if server.answers else (500, {"error": "no answer queued"}, 0.0)
+                    status, payload, delay = (server.answers.pop(0) if server.answers
+                                              else (500, {"error": "no answer queued"}, 0.0))
                 time.sleep(delay)
                 if isinstance(payload, str):  # message content
                     payload = {"id": "x", "object": "chat.completion",

@@ -12,7 +12,8 @@ def _log(tmp_path):
         ("rg01", "classical", [False, False, False]),
     ]:
         for k, ok in enumerate(outcomes):
-            log.append({"task": task, "perception": mode, "attempt": k, "success": ok, "reason": "ok" if ok else "lost"})
+            log.append({"task": task, "perception": mode, "attempt": k, "success": ok,
+                        "reason": "ok" if ok else "lost"})
     return log
 
 

@@ -98,7 +98,7 @@ class Ros:
             p = self.procs[name]
             if p.poll() is None:
                 os.killpg(p.pid, signal.SIGINT)
-        for name, p in self.procs.items():
+        for p in self.procs.values():
             try:
                 p.wait(10)
             except subprocess.TimeoutExpired:

@@ -283,7 +283,8 @@ def predictor(tiny_cfg: CLIPU2NetConfig) -> SegmentationPredictor:
     return SegmentationPredictor(tiny_model(tiny_cfg))
 
 
-def test_predictor_output_and_single_vision_pass(predictor: SegmentationPredictor, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_predictor_output_and_single_vision_pass(predictor: SegmentationPredictor,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     calls = {"image": 0, "text": 0}
     model = predictor.model
     enc_img, enc_txt = model.encode_image, model.encode_text

@@ -56,7 +56,8 @@ def random_visual(batch: int, dtype: torch.dtype = torch.float32, seed: int = 1)
     grid = SIZE // 8
     tokens = lambda: torch.randn(batch, grid * grid, VISION_DIM, generator=g, dtype=dtype)  # noqa: E731
     px = torch.randn(batch, 3, SIZE, SIZE, generator=g, dtype=dtype).contiguous(memory_format=torch.channels_last)
-    return VisualFeatures(pixel_values=px, tokens=tokens(), activations=(tokens(), tokens(), tokens()), grid=(grid, grid))
+    return VisualFeatures(pixel_values=px, tokens=tokens(), activations=(tokens(), tokens(), tokens()),
+                          grid=(grid, grid))
 
 
 # --- references: the paper's layers, written out --------------------------------------------------

@@ -221,7 +221,8 @@ def test_pull_open_drawer_success_and_failure():
         door_handle = next(p.name for p in scene.target.spec.parts if "right" in p.name and "handle" in p.name)
         align_gripper(world, scene.target, door_handle, across_long_axis=True)
         r = scene.pull()
-        assert not r.ok and "grasped the right" in r.reason and "joint of the drawer does not move" in r.reason, r.reason
+        assert (not r.ok and "grasped the right" in r.reason
+                and "joint of the drawer does not move" in r.reason), r.reason
         assert not scene.check()[0]
 
 

@@ -41,6 +41,7 @@ H = W = 96
 VV, UU = np.mgrid[0:H, 0:W]
 GRASP = (ConstraintSpec("p2p"), ConstraintSpec("par"))
 PLACE = (ConstraintSpec("p2p", "carried", "target"),)
+DEFAULT_CONFIG = TaskRunConfig()  # frozen: one instance is a safe default for rules()
 
 
 def disc(u: float, v: float, r: float) -> np.ndarray:
@@ -85,7 +86,7 @@ def kinds(rules_list) -> list[type]:
     return [type(r) for r in rules_list]
 
 
-def rules(carries: bool, config: TaskRunConfig = TaskRunConfig(), env=None):
+def rules(carries: bool, config: TaskRunConfig = DEFAULT_CONFIG, env=None):
     spec = StageSpec("place" if carries else "grasp", {"target": "the bowl", "carried": "the lemon"},
                      PLACE if carries else GRASP, carries, "place" if carries else "grasp",
                      "carried" if carries else "gripper")
@@ -265,7 +266,8 @@ def test_hidden_behind_carried_takes_a_vanished_target_as_aligned():
     rule.apply(None, f, far)
     assert not f.hidden  # last seen away from the carried object: lost, not hidden
     beside = disc(48, 64, 4)  # touching, but 12 px from alignment: more than the carried object's radius
-    wide = StageState(0.5, carried_mask=held, last_target_mask=beside, last_error=inter.errors(beside.astype(np.float32)))
+    wide = StageState(0.5, carried_mask=held, last_target_mask=beside,
+                      last_error=inter.errors(beside.astype(np.float32)))
     f = frame(np.zeros((H, W)))
     rule.apply(None, f, wide)
     assert not f.hidden

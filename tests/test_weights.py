@@ -60,7 +60,8 @@ def server():
 
 
 def _file(server: _Server, sha: str | None) -> WeightFile:
-    return WeightFile(name="blob.bin", url=f"http://127.0.0.1:{server.server_address[1]}/blob.bin", sha256=sha, what="test")
+    return WeightFile(name="blob.bin", url=f"http://127.0.0.1:{server.server_address[1]}/blob.bin", sha256=sha,
+                      what="test")
 
 
 def test_interrupted_download_resumes_with_range(server, tmp_path):

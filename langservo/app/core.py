@@ -235,7 +235,8 @@ def plan_summary(plan: Any) -> str:
     stage = lambda specs: ", ".join(f"{c.kind} ({c.source} -> {c.target})" for c in specs) or "none"  # noqa: E731
     return "\n".join([
         f"- **context**: {plan.context} ({plan.interaction})",
-        f"- **prompts**: target {plan.prompts.target!r}" + (f", carried {plan.prompts.carried!r}" if plan.prompts.carried else ""),
+        f"- **prompts**: target {plan.prompts.target!r}"
+        + (f", carried {plan.prompts.carried!r}" if plan.prompts.carried else ""),
         f"- **grasp constraints**: {stage(plan.grasp_constraints)}",
         f"- **place constraints**: {stage(plan.place_constraints)}",
         f"- **primitive**: {plan.primitive}",

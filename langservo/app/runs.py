@@ -114,7 +114,8 @@ class RunJob:
         if self.cancelled.is_set():
             raise RunCancelled("cancelled on the page")
         r = event.record
-        status = f"{event.stage} stage: iteration {r.iteration}, " + ("target lost" if r.lost else f"|e| = {r.error_norm:.2f}")
+        status = (f"{event.stage} stage: iteration {r.iteration}, "
+                  + ("target lost" if r.lost else f"|e| = {r.error_norm:.2f}"))
         with self._lock:
             self._status, self._frame = status, frame
 

@@ -90,7 +90,8 @@ def _segment_tab(workspace: Workspace) -> None:
                                  elem_id="seg-sample")
             preview = gr.Image(label="image", interactive=False, elem_id="seg-preview")
         with gr.Column():
-            phrases = gr.Textbox(label="phrases (one per line)", lines=3, placeholder="the lemon", elem_id="seg-phrases")
+            phrases = gr.Textbox(label="phrases (one per line)", lines=3, placeholder="the lemon",
+                                 elem_id="seg-phrases")
             model = gr.Dropdown(core.model_choices(), value=core.BUILTIN, allow_custom_value=True,
                                 label="model (or a checkpoint folder on the server)", elem_id="seg-model")
             run = gr.Button("Segment", variant="primary", elem_id="seg-run")
@@ -127,7 +128,8 @@ def _plan(text: str, planner: str, base_url: str, model: str, api_key: str) -> t
 def _plan_tab() -> None:
     text = gr.Textbox(label="instruction", placeholder="put the lemon in the bowl", elem_id="plan-text")
     planner = gr.Radio(["rules", "llm"], value="rules", label="planner", elem_id="plan-planner")
-    with gr.Accordion("OpenAI-compatible endpoint (planner llm; empty fields use LANGSERVO_LLM_* / OPENAI_*)", open=False):
+    with gr.Accordion("OpenAI-compatible endpoint (planner llm; empty fields use LANGSERVO_LLM_* / OPENAI_*)",
+                      open=False):
         base_url = gr.Textbox(label="base URL", placeholder="http://localhost:11434/v1")
         model = gr.Textbox(label="model", placeholder="gpt-4o")
         api_key = gr.Textbox(label="API key", type="password")

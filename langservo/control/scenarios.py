@@ -51,7 +51,8 @@ def random_segment_points(rng: np.random.Generator, intrinsics: CameraIntrinsics
         psi = math.radians(rng.uniform(-cfg.max_rotation_deg, cfg.max_rotation_deg))
         direction = np.array([-math.sin(psi), math.cos(psi), 0.0])   # image vertical rotated by psi
         tilt_axis = np.array([math.cos(psi), math.sin(psi), 0.0])     # in-plane, perpendicular to it
-        direction = rotation_from_rotvec(tilt_axis * math.radians(rng.uniform(-cfg.max_tilt_deg, cfg.max_tilt_deg))) @ direction
+        direction = rotation_from_rotvec(
+            tilt_axis * math.radians(rng.uniform(-cfg.max_tilt_deg, cfg.max_tilt_deg))) @ direction
         half = 0.5 * rng.uniform(*cfg.length_range) * direction
         points = np.stack([mid - half, mid + half])
         if np.all(points[:, 2] > 0.05) and bool(np.all(intrinsics.in_view(intrinsics.project(points), cfg.margin_px))):

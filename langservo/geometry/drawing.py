@@ -109,7 +109,8 @@ def _legend_lines(
     for spec, sl in error.parts:
         values = error.vector[sl]
         if spec.kind == "par":
-            text = f"par {spec.source}-{spec.target}: sin={values[0]:+.3f} ({np.degrees(np.arcsin(np.clip(values[0], -1, 1))):+.1f} deg)"
+            text = (f"par {spec.source}-{spec.target}: sin={values[0]:+.3f} "
+                    f"({np.degrees(np.arcsin(np.clip(values[0], -1, 1))):+.1f} deg)")
         else:
             text = f"{spec.kind} {spec.source}-{spec.target}: " + " ".join(f"{v:+.1f}" for v in values) + " px"
         lines.append((text, ERROR_COLOR))

@@ -76,7 +76,8 @@ def line_through(f_i: np.ndarray | tuple[float, ...], f_j: np.ndarray | tuple[fl
     return normalize_line(np.cross(p, q))
 
 
-def line_from_point_direction(p: np.ndarray | tuple[float, ...], direction: np.ndarray | tuple[float, float]) -> np.ndarray:
+def line_from_point_direction(p: np.ndarray | tuple[float, ...],
+                              direction: np.ndarray | tuple[float, float]) -> np.ndarray:
     """The normalised line through `p` with direction (du, dv); same orientation as line_through(p, p + d)."""
     point = homogeneous(p)
     d = np.asarray(direction, dtype=np.float64).reshape(-1)

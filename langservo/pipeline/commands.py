@@ -79,7 +79,8 @@ def _stage_line(stage: Any) -> str:
         servo = f"servo {s.reason} after {s.iterations} iterations"
     prim = "" if stage.primitive is None else f"; {stage.primitive.reason}"
     constraints = " ".join(c.kind for c in stage.constraints)
-    return f"[{stage.name}] {constraints} on {', '.join(stage.prompts.values())}: {servo}{prim} ({stage.duration_s:.1f} s)"
+    return (f"[{stage.name}] {constraints} on {', '.join(stage.prompts.values())}: "
+            f"{servo}{prim} ({stage.duration_s:.1f} s)")
 
 
 def check_outputs(out_dir: Path, video: Path | None) -> str | None:
@@ -221,7 +222,8 @@ def run_servo(args: argparse.Namespace, task_text: str, prepared: tuple[Any, Any
         facts = env.describe()
         progress = _Progress(config.servo.max_iterations, recorder, SideBySide(world) if video is not None else None,
                              lambda stages: write_json_atomic(log_path, _servo_log(
-                                 task_text, row, args, facts, TaskResult(False, "running", None, stages), "running", {})),
+                                 task_text, row, args, facts, TaskResult(False, "running", None, stages),
+                                 "running", {})),
                              on_frame=on_frame, log=log)
         progress.log(f"task: {task_text!r} -> scene {row.id} ({row.target}), {env.scene.view} view, "
                      f"perception {args.perception}")
@@ -388,7 +390,8 @@ def _image_size(text: str) -> int:
 def _common(p: argparse.ArgumentParser, default_perception: str | None, default_seed: int = 0) -> None:
     if default_perception is not None:
         p.add_argument("--perception", choices=("model", "oracle", "classical"), default=default_perception,
-                       help=f"saliency from CLIPU2Net, ground-truth masks, or KLT tracking (default {default_perception})")
+                       help="saliency from CLIPU2Net, ground-truth masks, or KLT tracking "
+                            f"(default {default_perception})")
     p.add_argument("--model", metavar="DIR", help="CLIPU2Net checkpoint folder (default: the built-in model)")
     p.add_argument("--dtype", choices=("bf16", "fp32"), default="fp32",
                    help="model inference precision (default fp32: bf16 autocast does not speed the compact built-in "
@@ -451,7 +454,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     u = subparsers.add_parser("suite", help="the paper's 46-target robot-control table (resumable)",
                               description="Three attempts per target, the paper's scoring, results appended per "
-                                          "attempt to OUT/results.jsonl (a rerun with the same settings resumes), table in OUT/suite.md/.json/.png.")
+                                          "attempt to OUT/results.jsonl (a rerun with the same settings resumes), "
+                                          "table in OUT/suite.md/.json/.png.")
     u.add_argument("--perception", action="append", choices=("model", "oracle", "classical"),
                    help="perception mode; repeat for several (default oracle)")
     u.add_argument("--tasks", action="append", metavar="IDS", help="task ids, comma separated (default all 46)")

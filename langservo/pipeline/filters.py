@@ -46,8 +46,8 @@ class StageState:
 class Frame:
     """One control frame as the rules see it. `maps`: (H, W) float saliency by source ("target", and
     "carried" until the carried object's features are fixed); `region`: the target's (H, W) bool region
-    after the map filters; `target`: the interaction's target features of this frame; `hidden`: set by a rule that takes a lost target as aligned behind the
-    carried object."""
+    after the map filters; `target`: the interaction's target features of this frame; `hidden`: set by a
+    rule that takes a lost target as aligned behind the carried object."""
 
     image: np.ndarray
     maps: dict[str, np.ndarray]

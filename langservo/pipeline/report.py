@@ -116,7 +116,8 @@ def bar_chart(summary: Mapping[str, Any], path: Path, rows: Sequence[TaskRow] | 
         yerr = None
         if spread is not None and m in spread:
             lo_hi = [spread[m].get(str(r), (v, v)) for r, v in zip(row_ids, values)]
-            yerr = np.array([[v - lo for (lo, _), v in zip(lo_hi, values)], [hi - v for (_, hi), v in zip(lo_hi, values)]])
+            yerr = np.array([[v - lo for (lo, _), v in zip(lo_hi, values)],
+                             [hi - v for (_, hi), v in zip(lo_hi, values)]])
         series.append((MODE_TITLES.get(m, m), values, yerr))
     series.append(("Paper CLIPU2Net", [groups[r][0].paper_row_success_clipu2net for r in row_ids], None))
     series.append(("Paper classical", [groups[r][0].paper_row_success_classical for r in row_ids], None))

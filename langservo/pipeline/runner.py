@@ -51,6 +51,9 @@ __all__ = [
     "run_task",
 ]
 
+# The default of `run_task(config=...)`: one shared instance is safe, TaskRunConfig is frozen.
+DEFAULT_RUN_CONFIG = TaskRunConfig()
+
 
 @dataclass
 class StageResult:
@@ -215,7 +218,7 @@ def run_task(
     env: TaskEnvironment,
     perception: Perception,
     planner: Any = None,
-    config: TaskRunConfig = TaskRunConfig(),
+    config: TaskRunConfig = DEFAULT_RUN_CONFIG,
     on_step: OnStep | None = None,
     on_stage: Callable[[StageResult], None] | None = None,
 ) -> TaskResult:

@@ -177,7 +177,8 @@ def write_seeds_report(run_dirs: Mapping[int, Sequence[Path]], out_dir: Path,
     spread = {m: {r: (s["min"], s["max"]) for r, s in d["row_success"].items()} for m, d in summary["modes"].items()}
     same = all(d["seeds"] == summary["seeds"] for d in summary["modes"].values())
     over = f"seeds {', '.join(map(str, summary['seeds']))}" if same else "each mode's seeds (suite.md names them)"
-    png = bar_chart(means, out_dir / "suite.png", spread=spread, title=f"Robot control success per row, mean over {over}")
+    png = bar_chart(means, out_dir / "suite.png", spread=spread,
+                    title=f"Robot control success per row, mean over {over}")
     return {"markdown": md, "json": out_dir / "suite.json", "chart": png}
 
 

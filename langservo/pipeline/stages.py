@@ -212,5 +212,5 @@ def build_stage(spec: StageSpec, env: TaskEnvironment, perception: Perception, s
     make = ObjectObjectInteraction if spec.carries else ObjectGripperInteraction
     interaction = make(list(spec.constraints), size, features=config.features)
     rules = stage_rules(spec, env, interaction, config, size[0])
-    return Stage(spec.name, dict(spec.prompts), spec.carries, interaction, rules, getattr(env, spec.primitive), spec.source,
-                 env, perception, StageState(interaction.feature_config.threshold), on_step)
+    return Stage(spec.name, dict(spec.prompts), spec.carries, interaction, rules, getattr(env, spec.primitive),
+                 spec.source, env, perception, StageState(interaction.feature_config.threshold), on_step)

@@ -62,7 +62,8 @@ class SuiteConfig:
     def __post_init__(self) -> None:
         bad = [p for p in self.perceptions if p not in PERCEPTION_MODES]
         if bad or not self.perceptions:
-            raise ValueError(f"perception modes must be among {', '.join(PERCEPTION_MODES)}, got {list(self.perceptions)}")
+            raise ValueError(f"perception modes must be among {', '.join(PERCEPTION_MODES)}, "
+                             f"got {list(self.perceptions)}")
         if not 1 <= self.attempts <= 3:
             raise ValueError(f"attempts must be 1..3 (the paper's scoring counts three), got {self.attempts}")
         if self.planner not in PLANNERS:

@@ -109,7 +109,8 @@ class SimRobotNode:
         held = self.robot.holding() is not None
         tool = self.robot.tool_pose().t
         where = f"gripper point at ({tool[0]:.3f}, {tool[1]:.3f}, {tool[2]:.3f}) m"
-        return SetBoolResponse(success=held, message=("closed on an object, " if held else "closed on nothing, ") + where)
+        return SetBoolResponse(success=held,
+                               message=("closed on an object, " if held else "closed on nothing, ") + where)
 
     def _view(self) -> TriggerResponse:
         r = self.env.view_place_target()

@@ -11,7 +11,8 @@ Quick use::
     # data generation: random objects + distractors, random eye-in-hand pose
     from langservo.sim.random_scenes import reset_random_scene
     reset_random_scene(world, rng, n_objects=(2, 5), view=None)   # view: "top" | "front" | "random" | None
-    obs = world.observe()            # Observation(rgb (H,W,3) uint8, depth (H,W) float32 m, seg (H,W) int32, camera Pose)
+    obs = world.observe()            # Observation(rgb (H,W,3) uint8, depth (H,W) float32 m, seg (H,W) int32,
+                                     # camera Pose)
     for ref in world.referents(obs): # visible objects/parts: Referent(phrase, phrases, mask (H,W) bool, kind, name)
         ...
     mask = world.mask_for("the lemon", obs)   # GT mask; KeyError unknown phrase, LookupError absent/ambiguous

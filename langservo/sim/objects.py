@@ -154,7 +154,8 @@ def _cans_bottles() -> list[ObjectSpec]:
                          Shape("cylinder", (0.0335, 0.025), (0, 0, 0.07), rgba=WHITE, collision=False),)),
                      radius=0.045))
     bottles = [
-        ("brown beverage bottle", "brown", _rgb(0.4, 0.2, 0.05), ("brown beverage bottle", "brown bottle", "beer bottle"),
+        ("brown beverage bottle", "brown", _rgb(0.4, 0.2, 0.05),
+         ("brown beverage bottle", "brown bottle", "beer bottle"),
          0.032, 0.15, 0.013, 0.07, _rgb(0.8, 0.7, 0.2)),
         ("green beverage bottle", "green", _rgb(0.1, 0.45, 0.15), ("green beverage bottle", "green bottle"),
          0.032, 0.15, 0.013, 0.07, _rgb(0.8, 0.7, 0.2)),
@@ -167,7 +168,8 @@ def _cans_bottles() -> list[ObjectSpec]:
         out.append(_item(name, colour, _ph(*phrases, "bottle"), "upright",
                          S.bottle(name.replace(" ", "_"), rgba, r, h, nr, nh, cap), radius=0.045))
     out.append(_item("medicine bottle", "orange", _ph("medicine bottle", "pill bottle", "orange medicine bottle"),
-                     "upright", S.bottle("medicine_bottle", _rgb(0.9, 0.55, 0.1), 0.024, 0.07, 0.021, 0.005, WHITE, 0.08),
+                     "upright",
+                     S.bottle("medicine_bottle", _rgb(0.9, 0.55, 0.1), 0.024, 0.07, 0.021, 0.005, WHITE, 0.08),
                      radius=0.035))
     for colour, rgba, head in (("white", WHITE, _rgb(0.1, 0.4, 0.9)), ("orange", ORANGE, WHITE)):
         out.append(_item(f"{colour} spray bottle", colour, _ph(f"{colour} spray bottle", "spray bottle"), "upright",
@@ -197,7 +199,8 @@ def _tools() -> list[ObjectSpec]:
                                                               "shaft of the screwdriver"),
          _rgb(0.9, 0.7, 0.05), METAL, cyl_x(0.014, 0.1, 0, 0.014), (cyl_x(0.004, 0.1, 0.1, 0.014),)),
         ("claw hammer", "handle", "head",
-         ("handle of the claw hammer", "claw hammer handle", "hammer handle"), ("head of the claw hammer", "hammer head"),
+         ("handle of the claw hammer", "claw hammer handle", "hammer handle"),
+         ("head of the claw hammer", "hammer head"),
          _rgb(0.15, 0.15, 0.15), METAL, Shape("box", (0.2, 0.026, 0.02), (0, 0, 0.014)),
          (Shape("box", (0.03, 0.11, 0.028), (0.115, 0, 0.014)),)),
         ("rubber mallet", "handle", "head",

@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 def long_axis(world: "SimWorld", body: int, link: int) -> np.ndarray:
     """World direction (3,) of the longest primitive of a link (its first collision shape)."""
     shape = pb.getCollisionShapeData(body, link, physicsClientId=world.client)[0]
-    geom, dims, lpos, lorn = shape[2], shape[3], shape[5], shape[6]
+    geom, dims, lorn = shape[2], shape[3], shape[6]
     if geom == pb.GEOM_BOX:
         local = np.eye(3)[int(np.argmax(dims))]
     else:  # cylinder / capsule: along the shape's z
@@ -88,7 +88,8 @@ def align_carried(world: "SimWorld", carried: "SceneObject", container: "SceneOb
     hand = robot.hand_pose()
     goal = top + np.array([0, 0, height + (centre[2] - clo[2])])
     # Slowly (<= 0.15 m/s): an open container's contents would fly out of a fast move.
-    robot.move_hand_to(Pose(hand.R, hand.t + goal - centre), duration=max(0.5, float(np.linalg.norm(goal - centre)) / 0.15))
+    robot.move_hand_to(Pose(hand.R, hand.t + goal - centre),
+                       duration=max(0.5, float(np.linalg.norm(goal - centre)) / 0.15))
     world.step_time(0.3)
     cam = robot.camera_pose()
     bottom = np.array([top[0], top[1], lo[2] + 0.01])
