@@ -25,6 +25,7 @@ from langservo.control import (
     point_interaction_matrix,
 )
 from langservo.control.explore import ExploreLimits, explore_jacobian
+from langservo.control.jacobian import moving_rows
 from langservo.control.plant import (
     FreeFlyingCameraPlant,
     LinearPlant,
@@ -230,6 +231,19 @@ def test_failure_singular_jacobian():
     assert result.reason == ServoStatus.SINGULAR_JACOBIAN
     assert result.reestimations == UIBVSConfig().max_reestimations
     assert result.iterations == 0
+
+
+def test_a_row_held_at_zero_is_not_a_singular_jacobian():
+    # A rule holds one error at zero (a round target's par row): motion never changes it. The other two
+    # rows are servoed; before, the zero row made cond(J) infinite and the stage ended at once.
+    jac = np.array([[100.0, 20.0, 0.0], [-10.0, 80.0, 5.0], [0.0, 0.0, 0.0]])
+    plant = LinearPlant(jac, np.array([30.0, -30.0, 0.0]))
+    result = UIBVS(UIBVSConfig()).run(plant, plant.measure, np.array([0.5, 0.5, 0.01]))
+    assert result.converged, result.reason
+    assert result.reestimations == 0
+    assert all(np.isfinite(step.jacobian_cond) for step in result.history)
+    assert np.allclose(moving_rows(jac), jac[:2])
+    assert moving_rows(np.zeros((2, 3))).shape == (0, 3)
 
 
 def test_mismatched_tolerance_is_a_clear_error():

@@ -57,6 +57,14 @@ def condition_number(matrix: np.ndarray) -> float:
     return float(s[0] / s[-1])
 
 
+def moving_rows(matrix: np.ndarray) -> np.ndarray:
+    """The rows of a Jacobian that any motion changes. A row that is exactly zero is an error a rule
+    holds at zero (a round target's par rows): it carries no direction, so it is no sign of a singular
+    J, and the damped pseudo-inverse already gives it no weight."""
+    matrix = np.asarray(matrix, dtype=float)
+    return matrix[np.any(matrix != 0.0, axis=1)]
+
+
 def damped_pinv(matrix: np.ndarray, damping: float) -> np.ndarray:
     """Damped least-squares pseudo-inverse V diag(s / (s^2 + mu^2)) U^T, (N, M) for an (M, N) input.
 

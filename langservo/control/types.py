@@ -31,7 +31,8 @@ class StepRecord:
         iteration: 0-based index of the control step (exploration moves are not counted).
         error: measured stacked error (M,), or None when the target was lost this frame.
         error_norm: Euclidean norm of `error` (mixed units: px and sine), NaN when lost.
-        jacobian_cond: condition number of the tolerance-scaled Jacobian used for this step.
+        jacobian_cond: condition number of the tolerance-scaled Jacobian used for this step (its rows that
+            motion changes: `jacobian.moving_rows`).
         q: robot positions at the measurement (dof,).
         dq: measured change of positions since the previous valid measurement (dof,); zeros on the
             first step.

@@ -9,7 +9,7 @@ import numpy as np
 
 from langservo.control.config import UIBVSConfig, WaypointConfig, per_dof
 from langservo.control.explore import ExploreLimits, explore_jacobian
-from langservo.control.jacobian import condition_number, damped_pinv, gated_broyden_update
+from langservo.control.jacobian import condition_number, damped_pinv, gated_broyden_update, moving_rows
 from langservo.control.limits import effective_velocity_limits, move_duration, scale_to_limits
 from langservo.control.monitor import (
     Measure,
@@ -202,7 +202,7 @@ class _Run:
             self.result.exploration_moves += found.moves
             if found.jacobian is None:
                 return ServoStatus.TARGET_LOST
-            if condition_number(found.jacobian / self.tol[:, None]) <= cfg.max_condition:
+            if condition_number(moving_rows(found.jacobian / self.tol[:, None])) <= cfg.max_condition:
                 self.jacobian = self.result.jacobian = found.jacobian
                 self.rejected = 0
                 self.monitor.reset_motion()
@@ -256,7 +256,7 @@ class _Run:
             min_change = max(min_change, cfg.noise.broyden_snr * np.sqrt(2.0) * sigma)
             min_observed = (min_change + 3.0 * np.sqrt(2.0) * sigma) * self.tol
         candidate, _ = gated_broyden_update(self.jacobian, dq, de, alpha, min_change * self.tol, min_observed)
-        if condition_number(candidate / self.tol[:, None]) <= cfg.max_condition:
+        if condition_number(moving_rows(candidate / self.tol[:, None])) <= cfg.max_condition:
             self.jacobian = self.result.jacobian = candidate
             self.rejected = 0
             return True
@@ -266,8 +266,8 @@ class _Run:
     def record(self, error: np.ndarray | None, q: np.ndarray, dq: np.ndarray, command: np.ndarray,
                predicted: bool = False) -> None:
         norm = float(np.linalg.norm(error)) if error is not None else float("nan")
-        step = StepRecord(len(self.result.history), error, norm, condition_number(self.scaled_jacobian()), q, dq,
-                          command, error is None, predicted)
+        cond = condition_number(moving_rows(self.scaled_jacobian()))
+        step = StepRecord(len(self.result.history), error, norm, cond, q, dq, command, error is None, predicted)
         self.result.history.append(step)
         if self.on_step is not None:
             self.on_step(step)
