@@ -206,6 +206,27 @@ def test_teleporting_the_arm_keeps_the_grip_on_the_held_object():
         assert np.linalg.norm(after.t - before.t) < 0.01, "the lemon slid in the hand at the viewing pose"
 
 
+@pytest.mark.parametrize("seed", [1, 4])
+def test_a_round_object_stays_put_in_the_hand_while_it_is_carried_down(seed):
+    # The place primitive's moves: sideways over the container, then down fast. With a 300 N grasp
+    # constraint the fingers' contact forces won: the apple swung round the hand and was left 10 cm
+    # above the fingers, then dropped off the plate.
+    with make_world(96) as world:
+        scene = reset_task(world, "pp03", np.random.default_rng(seed), distractors=0)
+        align_gripper(world, scene.carried)
+        assert scene.grasp().ok
+        assert scene.view_place_target(np.random.default_rng(seed))
+        robot = world.robot
+        before = _in_hand(world, scene.carried.body)
+        hand = robot.hand_pose()
+        robot.move_hand_to(Pose(hand.R, hand.t + np.array([-0.05, -0.04, 0.0])), duration=0.6)
+        hand = robot.hand_pose()
+        robot.move_hand_to(Pose(hand.R, hand.t + np.array([0.0, 0.0, -0.2])), duration=0.4, max_step=0.005)
+        after = _in_hand(world, scene.carried.body)
+        assert robot.holding() is not None
+        assert np.linalg.norm(after.t - before.t) < 0.01, f"the apple moved {after.t - before.t} m in the hand"
+
+
 def test_pull_open_drawer_success_and_failure():
     with make_world(96) as world:
         scene = reset_task(world, "po03", np.random.default_rng(1), distractors=0)

@@ -36,6 +36,13 @@ AXES = ("vx", "vy", "vz", "wx", "wy", "wz")
 # Tool frame axes in the hand frame: x = hand y, y = -hand x, z = hand z (camera axes without pitch).
 R_HAND_TOOL = np.column_stack([[0, 1, 0], [-1, 0, 0], [0, 0, 1]]).astype(float)
 
+# How hard the grasp constraint may pull the held link to its pose in the hand (N). The fingers are
+# moved kinematically and press into what they hold; at 300 N their contact forces won over the
+# constraint and a round object swung round the hand and slid up out of the fingers while carried.
+GRASP_HOLD_FORCE = 3000.0
+# The door handle's pivot (pull) keeps the hold the door rows were measured with.
+PIVOT_HOLD_FORCE = 300.0
+
 
 @dataclass
 class Grasp:
@@ -317,7 +324,7 @@ class SimRobot:
                                   parentFramePosition=rel.t.tolist(), childFramePosition=[0, 0, 0],
                                   parentFrameOrientation=rel.quat, childFrameOrientation=[0, 0, 0, 1],
                                   physicsClientId=self._cid)
-        pb.changeConstraint(cid, maxForce=300.0, physicsClientId=self._cid)
+        pb.changeConstraint(cid, maxForce=GRASP_HOLD_FORCE, physicsClientId=self._cid)
         self.grasp = Grasp(body, link, cid)
 
     def pivot_grasp(self) -> bool:
@@ -338,7 +345,7 @@ class SimRobot:
                                   parentFramePosition=(hand.R.T @ (tool - hand.t)).tolist(),
                                   childFramePosition=(obj.R.T @ (tool - obj.t)).tolist(),
                                   physicsClientId=self._cid)
-        pb.changeConstraint(cid, maxForce=300.0, physicsClientId=self._cid)
+        pb.changeConstraint(cid, maxForce=PIVOT_HOLD_FORCE, physicsClientId=self._cid)
         self.grasp = Grasp(body, link, cid)
         return True
 
