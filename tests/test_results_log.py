@@ -114,5 +114,5 @@ def test_older_results_json_folders_are_read_and_migrated_on_the_first_append(tm
 def test_committed_runs_in_the_older_format_still_read():
     from pathlib import Path
 
-    folder = Path(__file__).resolve().parents[1] / "docs" / "results" / "runs" / "oracle"
+    folder = Path(__file__).resolve().parents[1] / "docs" / "results" / "runs" / "heldout-23a1edf" / "model-s3"
     assert len(AttemptLog.for_folder(folder).records) > 40
