@@ -1,9 +1,9 @@
 """Attempt-by-attempt comparison of two suite runs (for example before and after a refactoring).
 
-Reads every `results.jsonl` under each folder, keys the attempts by (task, perception, attempt) and
-prints the attempts whose outcome differs, then those whose record differs in anything but wall time,
-commit, video path, traceback and timings (which differ between any two runs). Exit status 1 when an
-outcome differs or an attempt is in one run only.
+Reads every `results.jsonl` (and older `results.json`) under each folder, keys the attempts by (task,
+perception, attempt) and prints the attempts whose outcome differs, then those whose record differs in
+anything but wall time, commit, video path, traceback and timings (which differ between any two runs).
+Exit status 1 when an outcome differs or an attempt is in one run only.
 
     python bench/compare_runs.py BEFORE_DIR AFTER_DIR [--fields]
 """
@@ -23,15 +23,17 @@ Key = tuple[str, str, int]
 
 def load_attempts(folder: Path) -> dict[Key, dict[str, Any]]:
     """Every attempt record under `folder`, by (task, perception, attempt)."""
-    files = sorted(folder.glob("**/results.jsonl"))
+    files = sorted(folder.glob("**/results.json")) + sorted(folder.glob("**/results.jsonl"))
     if not files:
         raise SystemExit(f"{folder}: no results.jsonl under it (give a `langservo suite --out` folder)")
     attempts: dict[Key, dict[str, Any]] = {}
     for path in files:
-        for line in path.read_text().splitlines():
-            if line.strip():
-                record = json.loads(line)
-                attempts[(record["task"], record["perception"], int(record["attempt"]))] = record
+        text = path.read_text()
+        # results.json: the older format, one JSON list; results.jsonl: one record a line.
+        lines = [json.loads(x) for x in text.splitlines() if x.strip()] if path.suffix == ".jsonl" else None
+        records = json.loads(text) if lines is None else lines
+        for record in records:
+            attempts[(record["task"], record["perception"], int(record["attempt"]))] = record
     return attempts
 
 
