@@ -23,7 +23,7 @@ Random weights mark next to nothing, so with the paper's model each job runs the
 back the oracle's masks of its frame, for the tracker and the features to work on as they would.
 
     python bench/servo.py [--iters 30] [--image-size 336] [--model DIR] [--threads N ...] [--json]
-    python bench/servo.py --background [--iters 60] [--sync-iters 3] [--json]
+    python bench/servo.py --background [--iters 200] [--sync-iters 3] [--json]   # 200: see a paper-model result
 """
 
 from __future__ import annotations
