@@ -2,7 +2,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from langservo.geometry import (
@@ -22,6 +22,7 @@ SETTINGS = settings(max_examples=40, deadline=None)
 
 @SETTINGS
 @given(coord, coord, coord, coord)
+@example(0.0, 0.0, -1.0, -0.0)  # pointing along -u: +pi from line_angle, -pi from atan2
 def test_line_through_is_normalised_and_contains_both_points(u1, v1, u2, v2):
     if math.hypot(u2 - u1, v2 - v1) < 1e-3:
         return
@@ -29,8 +30,10 @@ def test_line_through_is_normalised_and_contains_both_points(u1, v1, u2, v2):
     assert math.isclose(line[0] ** 2 + line[1] ** 2, 1.0, rel_tol=1e-12)
     assert abs(homogeneous((u1, v1)) @ line) < 1e-7
     assert abs(homogeneous((u2, v2)) @ line) < 1e-7
-    # directed from the first point to the second
-    assert math.isclose(line_angle(line), math.atan2(v2 - v1, u2 - u1), abs_tol=1e-9)
+    # directed from the first point to the second; compared modulo 2 pi (+pi and -pi are one direction,
+    # and atan2 gives -pi for a -0.0 ordinate)
+    turn = math.remainder(line_angle(line) - math.atan2(v2 - v1, u2 - u1), 2 * math.pi)
+    assert abs(turn) < 1e-9
 
 
 @SETTINGS
