@@ -97,7 +97,7 @@ def test_line_and_endpoints_are_consistent(cu, cv, a, th):
     np.testing.assert_allclose(f.endpoints.mean(axis=0), f.point, atol=1e-9)
     # the line runs from endpoint 0 to endpoint 1, along `angle`
     d = f.endpoints[1] - f.endpoints[0]
-    assert math.isclose(math.atan2(d[1], d[0]), f.angle, abs_tol=1e-9)
+    assert abs(math.remainder(math.atan2(d[1], d[0]) - f.angle, 2 * math.pi)) < 1e-9  # +-pi are one direction
     # +-2 sigma of an ellipse reaches its tips
     assert abs(np.linalg.norm(d) / 2 - a) < 0.1 * a + 1
     # without `previous` the direction points right (or up when vertical)
