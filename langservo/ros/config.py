@@ -126,7 +126,7 @@ class SimRobotConfig:
     seed: int = 0
     view: str = ""  # "top", "front" or "" (random, as in the suite)
     image_size: int = 160
-    camera_rate: float = 30.0  # Hz: a RealSense's default colour rate (the topics are named as its driver's)
+    camera_rate: float = 10.0
     joint_state_rate: float = 50.0
     dead_man: float = 0.2
     control_space: str = "cartesian"
