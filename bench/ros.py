@@ -124,13 +124,16 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=1,
                     help="rounds of the three runs, interleaved so that the machine's load falls on each alike")
-    ap.add_argument("--camera-rate", type=float, default=None,
-                    help="the simulated camera's frame rate (Hz; default: `langservo ros sim`'s ~camera_rate)")
+    # 30 Hz: what an eye-in-hand RealSense delivers; each ROS step waits for a frame taken after its motion.
+    ap.add_argument("--camera-rate", type=float, default=30.0,
+                    help="the simulated camera's frame rate (Hz; default 30, a RealSense's colour rate)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if args.repeats < 1:
         ap.error(f"--repeats must be >= 1, got {args.repeats}")
-    sim_args = [] if args.camera_rate is None else [f"_camera_rate:={args.camera_rate}"]
+    if not args.camera_rate > 0:
+        ap.error(f"--camera-rate must be > 0 Hz, got {args.camera_rate}")
+    sim_args = [f"_camera_rate:={args.camera_rate}"]
     rounds = []
     for _ in range(args.repeats):
         res = {"in_process": in_process(False), "in_process_paced": in_process(True), "ros": through_ros(sim_args)}
