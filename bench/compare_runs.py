@@ -11,30 +11,24 @@ Exit status 1 when an outcome differs or an attempt is in one run only.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from langservo.pipeline.results import LEGACY_NAME, LOG_NAME, AttemptLog
 
 IGNORED = frozenset({"duration_s", "commit", "video", "traceback", "timings"})
 Key = tuple[str, str, int]
 
 
 def load_attempts(folder: Path) -> dict[Key, dict[str, Any]]:
-    """Every attempt record under `folder`, by (task, perception, attempt)."""
-    files = sorted(folder.glob("**/results.json")) + sorted(folder.glob("**/results.jsonl"))
-    if not files:
+    """Every attempt record under `folder` (the run folder and its workers'), by (task, perception, attempt)."""
+    folders = sorted({p.parent for name in (LOG_NAME, LEGACY_NAME) for p in folder.glob(f"**/{name}")})
+    if not folders:
         raise SystemExit(f"{folder}: no results.jsonl under it (give a `langservo suite --out` folder)")
-    attempts: dict[Key, dict[str, Any]] = {}
-    for path in files:
-        text = path.read_text()
-        # results.json: the older format, one JSON list; results.jsonl: one record a line.
-        lines = [json.loads(x) for x in text.splitlines() if x.strip()] if path.suffix == ".jsonl" else None
-        records = json.loads(text) if lines is None else lines
-        for record in records:
-            attempts[(record["task"], record["perception"], int(record["attempt"]))] = record
-    return attempts
+    return {(r["task"], r["perception"], int(r["attempt"])): r
+            for d in folders for r in AttemptLog.for_folder(d).records}
 
 
 def _strip(value: Any) -> Any:

@@ -19,8 +19,9 @@ def _write(folder: Path, records: list[dict]) -> Path:
 
 
 def _record(task: str, success: bool, **extra) -> dict:
-    return {"task": task, "perception": "oracle", "attempt": 1, "success": success, "duration_s": 1.0,
-            "stages": [{"name": "grasp", "duration_s": 2.0, "servo": {"iterations": 10}}], **extra}
+    return {"task": task, "perception": "oracle", "attempt": 1, "success": success, "reason": "done",
+            "duration_s": 1.0, "stages": [{"name": "grasp", "duration_s": 2.0, "servo": {"iterations": 10}}],
+            **extra}
 
 
 def test_identical_runs_differ_only_in_timing(tmp_path, capsys):
