@@ -448,3 +448,23 @@ def test_predicted_errors_carry_the_servo_through_an_occlusion():
     short = UIBVS(dataclasses.replace(cfg, max_predicted_frames=2)).run(plant, hidden_after(plant, 30),
                                                                         np.full(3, 0.5), occluded=lambda: True)
     assert short.reason == ServoStatus.TARGET_LOST and short.predicted_frames == 2
+
+
+@pytest.mark.parametrize("flagged", [True, False])
+def test_a_restarted_measurement_takes_no_broyden_update(flagged):
+    # A segmenter result replacing a tracked region shifts the error with no motion: a Broyden update
+    # across it would take the shift for the motion's effect.
+    plant = _linear(m=2, n=2, seed=5)
+    calls = {"n": 0}
+    jump_at = 12  # a few frames after the exploration's
+    shift = np.array([25.0, -20.0])
+
+    def measure():
+        calls["n"] += 1
+        return plant.measure() + (shift if calls["n"] >= jump_at else 0.0)
+
+    servo = UIBVS(UIBVSConfig(gain=0.5, noise=None, max_iterations=jump_at))
+    result = servo.run(plant, measure, np.full(2, 0.5), restarted=lambda: flagged and calls["n"] == jump_at)
+    assert calls["n"] > jump_at and result.jacobian is not None
+    drift = np.linalg.norm(result.jacobian - plant.jacobian) / np.linalg.norm(plant.jacobian)
+    assert (drift < 0.05) if flagged else (drift > 0.05), drift

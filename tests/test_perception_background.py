@@ -130,7 +130,8 @@ def test_a_disagreeing_result_reseeds_the_track():
 
 def test_a_lost_track_returns_empty_maps_until_the_next_result():
     clock = FakeClock()
-    perception = BackgroundPerception(BlueSegmenter(), SimulatedLatency(1.0, clock, clock.advance))
+    perception = BackgroundPerception(BlueSegmenter(), SimulatedLatency(1.0, clock, clock.advance),
+                                      BackgroundConfig(wait_when_lost=False))
     image, truth = _scene((50.0, 50.0))
     assert region_iou(perception.saliency(image, ["the disc"])[0] >= 0.5, truth) > 0.9
     clock.advance(DT)
@@ -142,6 +143,66 @@ def test_a_lost_track_returns_empty_maps_until_the_next_result():
         clock.advance(DT)
         assert not perception.saliency(blank, ["the disc"]).any()
     assert perception.stage_log()["lost_frames"] == 6
+
+
+def _retextured(centre: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """The disc at `centre` with a texture of its own: KLT features from another frame are lost on it."""
+    image, disc = _scene(centre)
+    noise = np.random.default_rng(7).integers(0, 255, size=image.shape[:2])
+    image[disc, 0] = noise[disc]
+    image[disc, 1] = 255 - noise[disc]
+    return image, disc
+
+
+def test_a_lost_track_waits_for_a_result_when_the_segmenter_sees_the_target():
+    clock = FakeClock()
+    perception = BackgroundPerception(BlueSegmenter(), SimulatedLatency(1.0, clock, clock.advance))
+    image, _ = _scene((50.0, 50.0))
+    perception.saliency(image, ["the disc"])
+    clock.advance(DT)
+    perception.saliency(image, ["the disc"])  # a job on this frame, ready at +1.0 s
+    clock.advance(DT)
+    t0 = clock.t
+    jumped, truth = _retextured((85.0, 80.0))
+    region = perception.saliency(jumped, ["the disc"])[0] >= 0.5
+    assert region_iou(region, truth) > 0.9  # the segmenter's own result on this frame
+    log = perception.stage_log()
+    assert log["lost_frames"] == 0 and log["waits"] == 2  # the first result, then this one
+    assert clock.t - t0 == pytest.approx(0.9 + 1.0)  # the running job's rest, then a job on this frame
+
+
+def test_a_target_the_segmenter_does_not_find_is_not_waited_for_again():
+    clock = FakeClock()
+    perception = BackgroundPerception(BlueSegmenter(), SimulatedLatency(1.0, clock, clock.advance))
+    image, _ = _scene((50.0, 50.0))
+    perception.saliency(image, ["the disc"])
+    blank = np.full_like(image, 90)
+    for _ in range(6):
+        clock.advance(DT)
+        assert not perception.saliency(blank, ["the disc"]).any()
+    log = perception.stage_log()
+    assert log["waits"] == 2 and log["lost_frames"] == 6  # one wait brought an empty result: no more
+
+
+def test_a_partial_result_is_doubted_once():
+    clock = FakeClock()
+
+    class Halving(BlueSegmenter):
+        def saliency(self, image, prompts):  # from the third call on: the disc's left half only
+            self.calls += 1
+            mask = image[..., 2] > 128
+            if self.calls >= 3:
+                mask[:, 40:] = False
+            return mask[None].astype(np.float32)
+
+    perception = BackgroundPerception(Halving(), SimulatedLatency(0.5, clock, clock.advance))
+    maps, truths = _run(perception, clock, 20, path=lambda k: (40.0, 40.0))
+    log = perception.stage_log()
+    doubted = [r for r in log["results"] if r.get("doubted")]
+    assert log["doubted"] == 1 and len(doubted) == 1
+    k = doubted[0]["used_at_frame"]
+    assert region_iou(maps[k] >= 0.5, truths[k]) > 0.9  # the track stood
+    assert maps[-1][:, 40:].max() < 0.5  # the next result, half again, replaced it
 
 
 def _trace(seed_shift: float):
@@ -227,6 +288,8 @@ def test_config_is_validated():
         BackgroundConfig(reseed_iou=1.5)
     with pytest.raises(ValueError, match="seed_margin_px"):
         BackgroundConfig(seed_margin_px=-1)
+    with pytest.raises(ValueError, match="partial_area_ratio"):
+        BackgroundConfig(partial_area_ratio=1.0)
 
 
 def test_thread_scheduler_runs_the_model_nicer_than_the_loop():
@@ -245,3 +308,19 @@ def test_thread_scheduler_runs_the_model_nicer_than_the_loop():
     assert worker == min(19, here + 5)
     with pytest.raises(ValueError, match="nice"):
         ThreadScheduler(nice=-1)
+
+
+def test_a_result_replacing_a_tracked_region_is_flagged_and_latency_zero_never_is():
+    clock = FakeClock()
+    perception = BackgroundPerception(BlueSegmenter(), SimulatedLatency(0.5, clock, clock.advance))
+    flags = []
+    for k in range(12):
+        perception.saliency(_scene(_path(k))[0], ["the disc"])
+        flags.append(perception.replaced)
+        clock.advance(DT)
+    delivered = {r["used_at_frame"] for r in perception.stage_log()["results"] if r["frames_compensated"] > 0}
+    assert delivered and {k for k, f in enumerate(flags) if f} == delivered
+    zero = BackgroundPerception(BlueSegmenter(), SimulatedLatency(0.0, clock, clock.advance))
+    for k in range(5):
+        zero.saliency(_scene(_path(k))[0], ["the disc"])
+        assert not zero.replaced and not zero.tracked

@@ -146,6 +146,30 @@ def test_build_stage_uses_the_rules_and_the_primitive():
     assert stage.primitive == env.grasp and stage.state.threshold == stage.interaction.feature_config.threshold
 
 
+def test_a_perception_that_judges_partial_results_gets_no_sliver_rule():
+    from langservo.perception.background import BackgroundPerception
+    from langservo.perception.latency import SimulatedLatency
+
+    spec = StageSpec("grasp", {"target": "the lemon"}, GRASP, False, "grasp", "gripper")
+    background = BackgroundPerception(TrackedPerception(), SimulatedLatency(1.0, lambda: 0.0, lambda s: None))
+    with_rule = build_stage(spec, SelfMaskingEnv(), perception=None, size=(W, H), config=DEFAULT_CONFIG)
+    without = build_stage(spec, SelfMaskingEnv(), perception=background, size=(W, H), config=DEFAULT_CONFIG)
+    assert SliverRule in kinds(with_rule.rules.error_filters)
+    assert SliverRule not in kinds(without.rules.error_filters)
+
+
+class TrackedPerception:
+    """A background front-end's segmenter stand-in: a disc."""
+
+    name = "fake"
+
+    def reset(self) -> None:
+        return None
+
+    def saliency(self, image, prompts):
+        return disc(30.0, 30.0, 8).astype(np.float32)[None]
+
+
 # --- map filters ----------------------------------------------------------------------------------
 def test_arm_mask_is_looked_up_once():
     env, state = SelfMaskingEnv(), StageState(0.5)

@@ -73,7 +73,7 @@ class UIBVS:
     # --- the loop -----------------------------------------------------------------------------
     def run(self, robot: Robot, measure: Measure, tolerance: np.ndarray,
             on_step: OnStep | None = None, occluded: Callable[[], bool] | None = None,
-            view: ImageWindow | None = None) -> ServoResult:
+            view: ImageWindow | None = None, restarted: Callable[[], bool] | None = None) -> ServoResult:
         """Servo until every |e_i| <= tolerance_i for `settle_steps` frames, or a failure.
 
         Args:
@@ -86,6 +86,9 @@ class UIBVS:
                 last measurement and the Jacobian and the servo goes on (and may converge) on it.
             view: which error rows are image coordinates and where the image ends: features are then
                 kept in view (see `UIBVSConfig.view`), and a target lost out of it is "left_view".
+            restarted: asked after each measured frame: does it start afresh (a new segmenter result
+                replaced a tracked region)? Its error change is then no motion's doing: no Broyden
+                update and no noise sample is taken from it.
         Returns:
             ServoResult; `reason` is a `ServoStatus` ("converged", "settled", "max_iterations",
             "diverged", "target_lost", "left_view", "singular_jacobian", "stalled"). The robot is
@@ -129,8 +132,9 @@ class UIBVS:
             e = check_error(raw, run.tol.size)
             run.result.final_error = e
             dq = q - q_last if q_last is not None else np.zeros(robot.dof)
-            seen = run.observe(e, dq, e_last)  # filtered (noise-handling) or as measured
-            if q_last is not None and not run.update(dq, e - e_last):
+            jump = restarted is not None and restarted()
+            seen = run.observe(e, dq, None if jump else e_last)  # filtered (noise-handling) or as measured
+            if q_last is not None and not jump and not run.update(dq, e - e_last):
                 # Updates kept making J ill-conditioned: the true J changed; explore afresh.
                 failure = run.reestimate()
                 if failure is not None:

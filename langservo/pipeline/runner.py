@@ -332,7 +332,8 @@ def _servo(stage: Stage, robot: Any, axes: tuple[str, ...], config: TaskRunConfi
            tolerance: np.ndarray) -> ServoResult:
     view = AxisSubsetRobot(robot, axes) if robot.control_space == "cartesian" else robot
     controller = UIBVS(config.servo_for(axes, robot.control_space))
-    return controller.run(view, stage.measure, tolerance, on_step=stage.step, occluded=stage.target_occluded)
+    return controller.run(view, stage.measure, tolerance, on_step=stage.step, occluded=stage.target_occluded,
+                          restarted=stage.restarted)
 
 
 def _stage_note(stage: Stage, servo: ServoResult) -> str:

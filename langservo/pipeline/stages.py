@@ -2,7 +2,8 @@
 
     specs = stage_specs(plan)                  # grasp, then place / pour for object-object tasks
     stage = build_stage(specs[0], env, perception, (w, h), config)
-    controller.run(robot, stage.measure, tolerance, on_step=stage.step, occluded=stage.target_occluded)
+    controller.run(robot, stage.measure, tolerance, on_step=stage.step, occluded=stage.target_occluded,
+                   restarted=stage.restarted)
 
 Every frame `Stage.measure` perceives the stage's prompts, runs the map filters in order on the
 maps, computes the interaction's error, runs the error filters in order on it, and keeps what the
@@ -102,8 +103,11 @@ def stage_specs(plan: Plan) -> list[StageSpec]:
 
 
 def stage_rules(spec: StageSpec, env: TaskEnvironment, interaction: Interaction, config: TaskRunConfig,
-                width: int) -> StageRules:
-    """The rules of one stage, in the order they run, from `config` (a rule set to None/False is left out)."""
+                width: int, perception: Perception | None = None) -> StageRules:
+    """The rules of one stage, in the order they run, from `config` (a rule set to None/False is left out).
+    A perception that judges its segmenter's results as partial itself (`judges_partial_results`, the
+    background front-end) gets no sliver rule: its tracked region changes size when a result replaces it,
+    which the rule would take for a sliver every frame after."""
     maps: list[MapFilter] = []
     if config.arm_mask and isinstance(env, SelfMasking):
         maps.append(ArmMask(env))
@@ -121,7 +125,7 @@ def stage_rules(spec: StageSpec, env: TaskEnvironment, interaction: Interaction,
     if config.fill is not None:
         maps.append(config.fill)
     errors: list[ErrorFilter] = []
-    if config.sliver is not None and not spec.carries:
+    if config.sliver is not None and not spec.carries and not getattr(perception, "judges_partial_results", False):
         errors.append(SliverRule(config.sliver))
     if config.round_target is not None:
         errors.append(config.round_target)
@@ -154,6 +158,10 @@ class Stage:
     state: StageState
     on_step: OnStep | None = None
     frame: Frame | None = field(default=None, init=False)  # the last frame, for on_step
+
+    def restarted(self) -> bool:
+        """Did a segmenter result replace a tracked region on the last frame (an error jump, not motion)?"""
+        return bool(getattr(self.perception, "replaced", False))
 
     def measure(self) -> np.ndarray | None:
         """This frame's error vector for the controller (None: the target is lost)."""
@@ -211,6 +219,6 @@ def build_stage(spec: StageSpec, env: TaskEnvironment, perception: Perception, s
     """The stage `spec` for a camera of `size` (w, h) px, with its rules from `config`."""
     make = ObjectObjectInteraction if spec.carries else ObjectGripperInteraction
     interaction = make(list(spec.constraints), size, features=config.features)
-    rules = stage_rules(spec, env, interaction, config, size[0])
+    rules = stage_rules(spec, env, interaction, config, size[0], perception)
     return Stage(spec.name, dict(spec.prompts), spec.carries, interaction, rules, getattr(env, spec.primitive),
                  spec.source, env, perception, StageState(interaction.feature_config.threshold), on_step)
