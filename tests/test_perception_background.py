@@ -324,3 +324,23 @@ def test_a_result_replacing_a_tracked_region_is_flagged_and_latency_zero_never_i
     for k in range(5):
         zero.saliency(_scene(_path(k))[0], ["the disc"])
         assert not zero.replaced and not zero.tracked
+
+
+def test_features_on_what_moves_with_the_camera_are_dropped_and_not_seeded():
+    clock = FakeClock()
+    perception = BackgroundPerception(BlueSegmenter(), SimulatedLatency(1.0, clock, clock.advance))
+    _run(perception, clock, 3, path=lambda k: (50.0, 50.0))
+    track = perception._tracks["the disc"]
+    static = np.zeros((SIZE, SIZE), bool)
+    static[:, :50] = True  # the disc's left half stands for a carried object in front of it
+    before = track.alive & (track.points[:, 0] < 50 - 3)
+    assert before.any()
+    perception.set_static(static)
+    assert not (track.alive & (track.points[:, 0] < 50 + 3)).any()  # dropped, with the margin
+    assert track.alive.any()
+    _run(perception, clock, 12, path=lambda k: (50.0, 50.0))  # the next results seed new tracks
+    fresh = perception._tracks["the disc"]
+    assert fresh is not track and len(fresh.points0) and (fresh.points0[:, 0] >= 50 + 3 - 0.5).all()
+    perception.set_static(None)
+    perception.reset()
+    assert perception._static is None

@@ -170,6 +170,28 @@ class TrackedPerception:
         return disc(30.0, 30.0, 8).astype(np.float32)[None]
 
 
+class CameraEnv(SelfMaskingEnv):
+    def camera_image(self) -> np.ndarray:
+        return np.zeros((H, W, 3), np.uint8)
+
+
+def test_a_tracking_perception_is_told_what_moves_with_the_camera():
+    class Hinted(TrackedPerception):
+        def __init__(self) -> None:
+            self.static: list[np.ndarray] = []
+
+        def set_static(self, mask) -> None:
+            self.static.append(mask)
+
+    spec = StageSpec("grasp", {"target": "the lemon"}, GRASP, False, "grasp", "gripper")
+    perception = Hinted()
+    stage = build_stage(spec, CameraEnv(), perception, size=(W, H), config=DEFAULT_CONFIG)
+    stage.measure()  # the arm mask is looked up by this frame's rules
+    assert perception.static == []
+    stage.measure()
+    assert len(perception.static) == 1 and np.array_equal(perception.static[0], bar(W / 2, H - 5, 10, 5))
+
+
 # --- map filters ----------------------------------------------------------------------------------
 def test_arm_mask_is_looked_up_once():
     env, state = SelfMaskingEnv(), StageState(0.5)

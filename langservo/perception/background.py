@@ -12,6 +12,9 @@ A result whose region is under `partial_area_ratio` of the track's is held in do
 found its target, as the servo's sliver rule says of a single frame): the track stays and the next result,
 asked for at once, replaces it whatever its size.
 
+Features on what moves with the camera (`set_static`: the arm, the carried object, which the stage knows)
+would pull a track along with the camera: they are dropped and never seeded.
+
 `tracked` says whether the last maps were tracked, `replaced` whether a result replaced a region followed
 until then (the servo's error jumps there with no motion: the runner takes no Broyden update across it).
 
@@ -48,6 +51,7 @@ class BackgroundConfig:
     background is where an untextured object has corners); wait_when_lost: a track lost where the
     segmenter had found the target waits (the robot still) for a result instead of giving lost frames;
     partial_area_ratio: a result this much smaller than the track is doubted once (0: never);
+    static_margin_px: how far around the pixels that move with the camera (`set_static`) no feature is kept;
     tracking: the KLT settings."""
 
     threshold: float = 0.5
@@ -55,6 +59,7 @@ class BackgroundConfig:
     seed_margin_px: int = 4
     wait_when_lost: bool = True
     partial_area_ratio: float = 0.5
+    static_margin_px: int = 3
     tracking: TrackingConfig = TrackingConfig()
 
     def __post_init__(self) -> None:
@@ -64,6 +69,8 @@ class BackgroundConfig:
             raise ValueError(f"BackgroundConfig.reseed_iou must be in [0, 1], got {self.reseed_iou}")
         if not 0.0 <= self.partial_area_ratio < 1.0:
             raise ValueError(f"BackgroundConfig.partial_area_ratio must be in [0, 1), got {self.partial_area_ratio}")
+        if self.static_margin_px < 0:
+            raise ValueError(f"BackgroundConfig.static_margin_px must be >= 0, got {self.static_margin_px}")
         if self.seed_margin_px < 0:
             raise ValueError(f"BackgroundConfig.seed_margin_px must be >= 0, got {self.seed_margin_px}")
 
@@ -90,6 +97,8 @@ class BackgroundPerception:
     _history: list[np.ndarray] = field(default_factory=list, init=False, repr=False)  # grey frames since the job's
     _doubted: set[str] = field(default_factory=set, init=False, repr=False)  # phrases whose last result was doubted
     _after_tracked: bool = field(default=False, init=False, repr=False)  # `tracked` of the frame before
+    _static: np.ndarray | None = field(default=None, init=False, repr=False)  # `set_static`, as given
+    _static_zone: np.ndarray | None = field(default=None, init=False, repr=False)  # ... with its margin
     tracked: bool = field(default=False, init=False)  # the last maps came from tracking, not a result on their frame
     replaced: bool = field(default=False, init=False)  # on the last frame a result replaced a region followed before
     _frame: int = field(default=-1, init=False, repr=False)
@@ -112,6 +121,7 @@ class BackgroundPerception:
         self._found.clear()
         self._doubted.clear()
         self.tracked = self.replaced = self._after_tracked = False
+        self._static = self._static_zone = None
         self._prev, self._history, self._frame, self._submitted = None, [], -1, -1
         self._log = self._fresh_log()
 
@@ -120,6 +130,29 @@ class BackgroundPerception:
         close = getattr(self.scheduler, "close", None)
         if close is not None:
             close()
+
+    def set_static(self, mask: np.ndarray | None) -> None:
+        """Pixels (H, W) bool that move with the camera (the arm, a carried object in front of the target):
+        features on them follow the camera, not the scene, so tracks drop them and none are seeded there."""
+        if mask is None or not mask.any():
+            self._static = self._static_zone = None
+            return
+        if self._static is not None and np.array_equal(mask, self._static):
+            return
+        self._static = mask.copy()
+        size = 2 * self.config.static_margin_px + 1
+        self._static_zone = cv2.dilate(mask.astype(np.uint8), np.ones((size, size), np.uint8)) > 0
+        for track in self._tracks.values():
+            track.alive &= ~self._on_static(track.points)
+
+    def _on_static(self, points: np.ndarray) -> np.ndarray:
+        zone = self._static_zone
+        if zone is None or len(points) == 0:
+            return np.zeros(len(points), bool)
+        h, w = zone.shape
+        u = np.clip(np.round(points[:, 0]).astype(int), 0, w - 1)
+        v = np.clip(np.round(points[:, 1]).astype(int), 0, h - 1)
+        return zone[v, u]
 
     def saliency(self, image: np.ndarray, prompts: Sequence[str]) -> np.ndarray:
         prompts = check_prompts(prompts)
@@ -190,6 +223,8 @@ class BackgroundPerception:
         if cfg.seed_margin_px and region.any():
             size = 2 * cfg.seed_margin_px + 1
             where = cv2.dilate(region.astype(np.uint8), np.ones((size, size), np.uint8)) > 0
+        if self._static_zone is not None and self._static_zone.shape == where.shape:
+            where = where & ~self._static_zone
         track = seed_track(np.asarray(saliency, np.float32), self._history[0], cfg.tracking, where)
         for prev, nxt in zip(self._history[:-1], self._history[1:]):
             advance_track(track, prev, nxt, cfg.tracking)

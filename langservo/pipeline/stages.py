@@ -168,6 +168,7 @@ class Stage:
         inter = self.interaction
         sources = ["target"] + (["carried"] if self.carries and inter.features.get("carried") is None else [])
         image = self.env.camera_image()
+        self._hint_static()
         maps = self.perception.saliency(image, [self.prompts[s] for s in sources])
         frame = self.frame = Frame(image, {s: maps[k] for k, s in enumerate(sources)})
         for map_filter in self.rules.map_filters:
@@ -181,6 +182,13 @@ class Stage:
         for error_filter in self.rules.error_filters:
             err = error_filter.apply(err, frame, self.state)
         return self._keep(frame, err)
+
+    def _hint_static(self) -> None:
+        """Tell a tracking perception (`set_static`) what moves with the camera, as the rules found it."""
+        hint = getattr(self.perception, "set_static", None)
+        occluders = self.state.occluders()
+        if callable(hint) and occluders:
+            hint(np.logical_or.reduce(occluders))
 
     def _keep(self, frame: Frame, err: StackedError | None) -> np.ndarray | None:
         """Record the frame's outcome in the shared state and return the controller's vector."""
