@@ -85,8 +85,10 @@ class LabelMasks:
             self._masks.append((stamp, labels))
             self._cond.notify_all()
 
-    def lookup(self, phrase: str, stamp: float, shape: tuple[int, int], timeout: float = 2.0) -> np.ndarray:
-        """(H, W) bool mask of `phrase` in the frame stamped `stamp` (all False when it is not known)."""
+    def lookup(self, phrase: str, stamp: float, shape: tuple[int, int], timeout: float = 10.0) -> np.ndarray:
+        """(H, W) bool mask of `phrase` in the frame stamped `stamp` (all False when it is not known).
+        The wait is long: on a loaded machine the latched legend and the first masks reach a node that has
+        just subscribed seconds after its first frame (2 s failed a run's first frame under a test load)."""
         end = time.monotonic() + timeout
         with self._cond:
             while True:
