@@ -39,13 +39,16 @@ PROMPTS = ["the yellow lemon", "the red mug", "the handle of the mug", "the blue
 
 def interleaved(fns: dict[str, Callable[[], object]], repeats: int, warmup: int = 1) -> dict[str, float]:
     """Median wall time (ms) of each callable, running them round-robin so that load from other
-    processes on a shared machine hits every measurement alike (the ratios stay comparable)."""
+    processes on a shared machine hits every measurement alike (the ratios stay comparable). Each round
+    starts one callable further on: the one timed right after the GEMM call (whose 2048 x 2048 operands
+    flush the caches) changes from round to round, and the median drops that slow position."""
     for _ in range(warmup):
         for fn in fns.values():
             fn()
     times: dict[str, list[float]] = {name: [] for name in fns}
-    for _ in range(repeats):
-        for name, fn in fns.items():
+    items = list(fns.items())
+    for r in range(repeats):
+        for name, fn in items[r % len(items):] + items[:r % len(items)]:
             t0 = time.perf_counter()
             fn()
             times[name].append((time.perf_counter() - t0) * 1e3)
