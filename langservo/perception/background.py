@@ -99,6 +99,7 @@ class BackgroundPerception:
     _after_tracked: bool = field(default=False, init=False, repr=False)  # `tracked` of the frame before
     _static: np.ndarray | None = field(default=None, init=False, repr=False)  # `set_static`, as given
     _static_zone: np.ndarray | None = field(default=None, init=False, repr=False)  # ... with its margin
+    _rendered: dict[str, np.ndarray] = field(default_factory=dict, init=False, repr=False)  # this frame's maps
     tracked: bool = field(default=False, init=False)  # the last maps came from tracking, not a result on their frame
     replaced: bool = field(default=False, init=False)  # on the last frame a result replaced a region followed before
     _frame: int = field(default=-1, init=False, repr=False)
@@ -120,6 +121,7 @@ class BackgroundPerception:
         self._known.clear()
         self._found.clear()
         self._doubted.clear()
+        self._rendered.clear()
         self.tracked = self.replaced = self._after_tracked = False
         self._static = self._static_zone = None
         self._prev, self._history, self._frame, self._submitted = None, [], -1, -1
@@ -136,10 +138,12 @@ class BackgroundPerception:
         features on them follow the camera, not the scene, so tracks drop them and none are seeded there."""
         if mask is None or not mask.any():
             self._static = self._static_zone = None
+            self._rendered.clear()
             return
         if self._static is not None and np.array_equal(mask, self._static):
             return
         self._static = mask.copy()
+        self._rendered.clear()
         size = 2 * self.config.static_margin_px + 1
         self._static_zone = cv2.dilate(mask.astype(np.uint8), np.ones((size, size), np.uint8)) > 0
         for track in self._tracks.values():
@@ -160,6 +164,7 @@ class BackgroundPerception:
         self._frame += 1
         self._after_tracked, self.replaced = self.tracked, False
         self._tracks = {p: t for p, t in self._tracks.items() if p in prompts}  # only what is asked is followed
+        self._rendered.clear()
         if self._prev is not None:
             for track in self._tracks.values():
                 advance_track(track, self._prev, frame, self.config.tracking)
@@ -212,8 +217,11 @@ class BackgroundPerception:
         self._log["wait_s"] += self.scheduler.now() - t0
 
     def _render(self, phrase: str, shape: tuple[int, int]) -> np.ndarray:
-        track = self._tracks.get(phrase)
-        return np.zeros(shape, np.float32) if track is None else self._render_track(track, shape)
+        """`phrase`'s map on the current frame, rendered once per frame and track (a RANSAC fit and a warp)."""
+        if phrase not in self._rendered:
+            track = self._tracks.get(phrase)
+            self._rendered[phrase] = np.zeros(shape, np.float32) if track is None else self._render_track(track, shape)
+        return self._rendered[phrase]
 
     def _compensated(self, saliency: np.ndarray) -> Track:
         """A track of `saliency` (computed on the job's frame, `_history[0]`) brought to the current frame."""
@@ -257,6 +265,7 @@ class BackgroundPerception:
             # A jump only where the last maps were tracked: at latency 0 each frame has its own result.
             self.replaced = self.replaced or (old is not None and self._after_tracked)
             self._tracks[phrase] = new
+            self._rendered.pop(phrase, None)
             self._known.add(phrase)
             if bool((result.maps[k] >= cfg.threshold).any()):
                 self._found.add(phrase)
