@@ -40,15 +40,17 @@ PROMPTS = ["the yellow lemon", "the red mug", "the handle of the mug", "the blue
 def interleaved(fns: dict[str, Callable[[], object]], repeats: int, warmup: int = 1) -> dict[str, float]:
     """Median wall time (ms) of each callable, running them round-robin so that load from other
     processes on a shared machine hits every measurement alike (the ratios stay comparable). Each round
-    starts one callable further on: the one timed right after the GEMM call (whose 2048 x 2048 operands
-    flush the caches) changes from round to round, and the median drops that slow position."""
+    runs them in a new (seeded) random order: in a fixed cyclic order the same callable always follows
+    the GEMM call, whose 2048 x 2048 operands flush the caches, and that figure alone comes out slow."""
+    order = np.random.default_rng(0)
     for _ in range(warmup):
         for fn in fns.values():
             fn()
     times: dict[str, list[float]] = {name: [] for name in fns}
     items = list(fns.items())
-    for r in range(repeats):
-        for name, fn in items[r % len(items):] + items[:r % len(items)]:
+    for _ in range(repeats):
+        for i in order.permutation(len(items)):
+            name, fn = items[i]
             t0 = time.perf_counter()
             fn()
             times[name].append((time.perf_counter() - t0) * 1e3)
