@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 import pytest
 
+from langservo.ros.bridge import BridgeRobot, BridgeTaskEnvironment, JointStates, LabelMasks, RobotLink
 from langservo.ros.config import NodeConfig, SimRobotConfig, from_params
 from langservo.ros.convert import (
     ImageFields,
@@ -143,3 +147,33 @@ def test_node_parameters_refuse_oracle_without_the_test_hook() -> None:
     cfg = from_params(NodeConfig, lambda n, d: {"control_rate": "30", "grasp_point": [0, 0.05, 0.1]}.get(n, d))
     assert cfg.control_rate == 30.0 and cfg.grasp_point == (0, 0.05, 0.1)
     assert SimRobotConfig().dead_man == 0.2
+
+
+def test_label_masks_know_when_a_frames_mask_will_not_come() -> None:
+    masks = LabelMasks()
+    masks.put(1.0, np.zeros((2, 2), np.uint8))
+    assert masks.wait_for(1.0, timeout=0.0)
+    t0 = time.monotonic()
+    assert not masks.wait_for(0.5, timeout=5.0)  # a later frame's mask came without it: no waiting
+    assert not masks.wait_for(3.0, timeout=0.05)  # nothing newer: given up after the timeout
+    assert time.monotonic() - t0 < 1.0
+
+
+def test_oracle_environment_skips_a_frame_whose_mask_was_lost() -> None:
+    """A node that has just subscribed misses the masks of the first frames: the next frame is used."""
+    cfg = NodeConfig(perception="oracle", test_oracle=True, masks_topic="/m", masks_legend_topic="/l")
+    frames, masks = FrameBuffer(), LabelMasks()
+    ch = CommandChannel(np.array([0.1, 0.1]), frames, lambda _v: None, max_image_age=5.0, log=lambda _m: None)
+    robot = BridgeRobot(cfg, ch, JointStates(), RobotLink(gripper=lambda _c: (True, "")))
+    env = BridgeTaskEnvironment(cfg, robot, frames, masks)
+    masks.set_legend({"the lemon": 0})
+    frames.put(Frame(np.zeros((2, 2, 3), np.uint8), 1.0, time.monotonic()))  # its mask never comes
+
+    def later() -> None:
+        time.sleep(0.1)
+        masks.put(2.0, np.ones((2, 2), np.uint8))
+        frames.put(Frame(np.full((2, 2, 3), 7, np.uint8), 2.0, time.monotonic()))
+
+    threading.Thread(target=later, daemon=True).start()
+    assert int(env.camera_image()[0, 0, 0]) == 7 and env.frame is not None and env.frame.stamp == 2.0
+    assert env.mask("the lemon").all()

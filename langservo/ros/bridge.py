@@ -29,6 +29,9 @@ from langservo.ros.safety import CommandChannel, Frame, FrameBuffer, RunFault
 Pixel = tuple[float, float]
 # How long frames that keep arriving may all predate the last motion (latency, a clock offset).
 FRESH_TIMEOUT = 5.0
+# Oracle perception (tests): how long one frame's label mask may take to come, and how long frames may
+# come without one (a node that has just subscribed gets masks seconds after its first frames under load).
+MASK_WAIT, MASK_TIMEOUT = 2.0, 10.0
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,22 @@ class LabelMasks:
         with self._cond:
             self._masks.append((stamp, labels))
             self._cond.notify_all()
+
+    def wait_for(self, stamp: float, timeout: float) -> bool:
+        """Wait until the mask of the frame stamped `stamp` is here (True). False when a later frame's
+        mask came without it, or after `timeout` s: it will not come (dropped, or published before this
+        node's subscription was connected, as for a run's first frames on a loaded machine)."""
+        end = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                if any(abs(s - stamp) < 1e-6 for s, _ in self._masks):
+                    return True
+                if any(s > stamp + 1e-6 for s, _ in self._masks):
+                    return False
+                left = end - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(left)
 
     def lookup(self, phrase: str, stamp: float, shape: tuple[int, int], timeout: float = 10.0) -> np.ndarray:
         """(H, W) bool mask of `phrase` in the frame stamped `stamp` (all False when it is not known).
@@ -212,16 +231,24 @@ class BridgeTaskEnvironment:
     def camera_image(self) -> np.ndarray:
         """The first frame taken after the last motion stopped. Frames that keep arriving but were taken
         before (in transit) are waited through for up to `FRESH_TIMEOUT` s; no frame arriving for
-        `max_image_age` s is a lost camera."""
+        `max_image_age` s is a lost camera. Oracle perception skips frames whose label masks will not
+        come, for up to `MASK_TIMEOUT` s."""
         ch = self._robot.channel
         end = time.monotonic() + FRESH_TIMEOUT
+        masks_end = time.monotonic() + MASK_TIMEOUT
+        after = self._robot.motion_end
         while True:
             if ch.fault is not None:
                 raise RunFault(ch.fault)
-            frame = self.frames.wait_after(self._robot.motion_end, self.config.max_image_age,
-                                           self._robot.motion_end_stamp)
-            if frame is not None:
+            frame = self.frames.wait_after(after, self.config.max_image_age, self._robot.motion_end_stamp)
+            if frame is not None and not self._mask_lost(frame):
                 break
+            if frame is not None:  # oracle: this frame's masks will not come; the next frame's will
+                if time.monotonic() > masks_end:
+                    raise RunFault(f"no label mask came for any frame in {MASK_TIMEOUT} s (is "
+                                   f"{self.config.masks_topic} published for every frame?)")
+                after = frame.received + 1e-6
+                continue
             age = self.frames.age()
             if age > self.config.max_image_age:
                 what = "no camera frame yet" if age == math.inf else f"no camera frame for {age:.2f} s"
@@ -233,6 +260,13 @@ class BridgeTaskEnvironment:
                 raise RunFault(ch.fault or "stale camera stamps")
         self.frame = frame
         return frame.rgb
+
+    def _mask_lost(self, frame: Frame) -> bool:
+        """Oracle perception reads every frame's label mask: is this frame's lost? (Classical perception
+        reads an annotation of a stage's first frame only, so it never waits here.)"""
+        if self.masks is None or self.config.perception != "oracle":
+            return False
+        return not self.masks.wait_for(frame.stamp, MASK_WAIT)
 
     def mask(self, phrase: str) -> np.ndarray:
         """Label mask of `phrase` in the last frame (oracle: TEST ONLY; classical: the annotation)."""
