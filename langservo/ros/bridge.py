@@ -88,6 +88,10 @@ class LabelMasks:
             self._masks.append((stamp, labels))
             self._cond.notify_all()
 
+    def _labels_at(self, stamp: float) -> np.ndarray | None:
+        """The kept mask of the frame stamped `stamp`, or None (call with the condition held)."""
+        return next((m for s, m in reversed(self._masks) if abs(s - stamp) < 1e-6), None)
+
     def wait_for(self, stamp: float, timeout: float) -> bool:
         """Wait until the mask of the frame stamped `stamp` is here (True). False when a later frame's
         mask came without it, or after `timeout` s: it will not come (dropped, or published before this
@@ -95,7 +99,7 @@ class LabelMasks:
         end = time.monotonic() + timeout
         with self._cond:
             while True:
-                if any(abs(s - stamp) < 1e-6 for s, _ in self._masks):
+                if self._labels_at(stamp) is not None:
                     return True
                 if any(s > stamp + 1e-6 for s, _ in self._masks):
                     return False
@@ -106,12 +110,12 @@ class LabelMasks:
 
     def lookup(self, phrase: str, stamp: float, shape: tuple[int, int], timeout: float = 10.0) -> np.ndarray:
         """(H, W) bool mask of `phrase` in the frame stamped `stamp` (all False when it is not known).
-        The wait is long: on a loaded machine the latched legend and the first masks reach a node that has
-        just subscribed seconds after its first frame (2 s failed a run's first frame under a test load)."""
+        The wait is long: on a loaded machine the latched legend reaches a node that has just subscribed
+        seconds after its first frame (a frame whose mask will not come at all is `wait_for`'s case)."""
         end = time.monotonic() + timeout
         with self._cond:
             while True:
-                labels = next((m for s, m in reversed(self._masks) if abs(s - stamp) < 1e-6), None)
+                labels = self._labels_at(stamp)
                 if labels is not None and self._legend:
                     break
                 left = end - time.monotonic()
