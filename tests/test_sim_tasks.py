@@ -365,3 +365,26 @@ def test_a_missed_grasp_is_reported_before_lifting():
         assert not r.ok and "missed" in r.reason and "closed fully" in r.reason, r.reason
         assert robot.finger_width() < primitives.MISSED_WIDTH
         assert robot.hand_pose().t[2] < z_before  # it descended and did not lift
+
+
+def test_place_view_sees_most_of_the_container_past_the_object_in_the_hand():
+    # The eyeglasses hid half the eyeglass box at some viewing poses that passed the pixel
+    # count alone: the place stage then never saw the box's outline.
+    from langservo.sim.tasks import PLACE_VIEW_SHARE
+
+    with make_world(96) as world:
+        shares = []
+        for seed in range(4):
+            rng = np.random.default_rng(700 + seed)
+            scene = reset_task(world, "pp10", rng, view="top", distractors=0)
+            align_gripper(world, scene.carried)
+            if not scene.grasp().ok:
+                continue
+            assert scene.view_place_target(rng)
+            seen = int(scene.mask(scene.place_prompt, world.observe()).sum())
+            pos, orn = pb.getBasePositionAndOrientation(scene.carried.body, physicsClientId=world.client)
+            pb.resetBasePositionAndOrientation(scene.carried.body, [pos[0], pos[1], pos[2] + 5], orn,
+                                              physicsClientId=world.client)
+            whole = int(scene.mask(scene.place_prompt, world.observe()).sum())
+            shares.append(seen / whole)
+        assert shares and min(shares) >= PLACE_VIEW_SHARE, shares

@@ -33,6 +33,7 @@ from langservo.pipeline.filters import (
     StageState,
     TargetGate,
     TouchingOccluder,
+    TrackOutline,
 )
 from langservo.pipeline.run_config import TaskRunConfig
 from langservo.pipeline.stages import StageSpec, build_stage, stage_rules
@@ -100,7 +101,7 @@ def test_the_default_stages_rules_in_order():
     grasp, place = rules(False), rules(True)
     assert kinds(grasp.map_filters) == [ArmMask, ClearOccluders, TargetGate, FillOccluded]
     assert kinds(place.map_filters) == [ArmMask, CarriedGate, CarriedMask, CarriedFallback, ClearOccluders,
-                                        TargetGate, FillOccluded]
+                                        TargetGate, FillOccluded, TrackOutline]
     assert kinds(grasp.error_filters) == [SliverRule, RoundTargetPar, ParAsAngle]
     assert kinds(place.error_filters) == [RoundTargetPar, ParAsAngle, HiddenBehindCarried]
     assert kinds(grasp.occlusion_rules) == kinds(place.occlusion_rules) == [TouchingOccluder, LostNearGoal]
@@ -112,6 +113,7 @@ def test_the_default_stages_rules_in_order():
     ("carried_fallback", False, CarriedFallback),
     ("clear_occluders", False, ClearOccluders),
     ("fill", None, FillOccluded),
+    ("track_outline", None, TrackOutline),
     ("sliver", None, SliverRule),
     ("round_target", None, RoundTargetPar),
     ("par_as_angle", None, ParAsAngle),
@@ -131,7 +133,7 @@ def test_switching_a_rule_off_leaves_only_it_out(field, off, rule):
 
 def test_no_gate_leaves_out_both_gates_and_the_clearing_before_them():
     place = rules(True, TaskRunConfig(gate=None))
-    assert kinds(place.map_filters) == [ArmMask, CarriedMask, CarriedFallback, FillOccluded]
+    assert kinds(place.map_filters) == [ArmMask, CarriedMask, CarriedFallback, FillOccluded, TrackOutline]
 
 
 def test_an_environment_without_self_mask_gets_no_arm_mask():
@@ -254,6 +256,26 @@ def test_fill_occluded_fills_the_hidden_middle_of_a_ring():
     untouched = frame(bowl & ~held)
     FillOccluded().apply(untouched, StageState(0.5))  # nothing in front: the map stays
     assert not (untouched.maps["target"] >= 0.5)[held].any()
+
+
+def test_track_outline_keeps_a_box_whole_behind_the_carried_object():
+    held = disc(48, 62, 16)
+    state = StageState(0.5, carried_mask=held)
+    rule = TrackOutline()
+    whole = bar(48, 30, 30, 6)
+    first = frame(whole)
+    rule.apply(first, state)  # clear of the carried object: this is the outline, the map stays
+    assert np.array_equal(first.maps["target"] >= 0.5, whole)
+    for step in range(1, 7):  # the camera moves: the box slides under the carried object, 4 px a frame
+        moved = bar(48 + step / 2, 30 + 4 * step, 30, 6)
+        later = frame(moved & ~held)
+        rule.apply(later, state)
+    region = later.maps["target"] >= 0.5
+    assert (region ^ moved).sum() <= 0.05 * moved.sum()
+    assert np.array_equal(state.gated, region)
+    untracked = frame(moved & ~held)
+    TrackOutline().apply(untracked, StageState(0.5, carried_mask=held))  # never seen whole: its outline is
+    assert np.array_equal(untracked.maps["target"] >= 0.5, moved & ~held)  # what it shows, the map stays
 
 
 # --- error filters --------------------------------------------------------------------------------

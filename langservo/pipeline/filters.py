@@ -20,6 +20,7 @@ import numpy as np
 from langservo.geometry import ObjectObjectInteraction, SaliencyFeatures, StackedError, gripper_features
 from langservo.geometry.amodal import AmodalConfig, fill_occluded
 from langservo.geometry.gating import GateConfig, gate_region, touching
+from langservo.geometry.outline import OutlineConfig, Similarity, register_outline
 from langservo.pipeline.environment import SelfMasking
 
 
@@ -167,6 +168,42 @@ class FillOccluded:
             occluder = state.carried_mask if occluder is None else (occluder | state.carried_mask)
         if occluder is not None:
             frame.maps["target"] = fill_occluded(frame.maps["target"], occluder, state.threshold, self.amodal)
+
+
+class TrackOutline:
+    """A target partly hidden behind what stands in front of it keeps the outline it had when last seen
+    whole: that outline, moved onto this frame (`geometry.outline.register_outline`), is its region, so
+    its centroid does not follow a sliver beside the occluder. The moved outline joined with what shows
+    of the target is the next frame's outline (a container's image changes shape as the camera passes
+    over it), and the gate follows it too. A region clear of the occluders restarts the outline unless
+    it is under `min_whole` of the outline's area (a sliver split off, not the target seen whole)."""
+
+    def __init__(self, config: OutlineConfig | None = None, contact_px: int = 2, min_whole: float = 0.7) -> None:
+        self.config, self.contact_px, self.min_whole = config or OutlineConfig(), contact_px, min_whole
+        self.outline: np.ndarray | None = None  # the target's whole region on the last frame
+        self.motion = Similarity()  # the outline's move on the last frame
+
+    def apply(self, frame: Frame, state: StageState) -> None:
+        target = frame.maps["target"]
+        region = target >= state.threshold
+        occluders = state.occluders()
+        occluder = np.logical_or.reduce(occluders) if occluders else np.zeros(region.shape, bool)
+        visible = region & ~occluder
+        if not visible.any():
+            return
+        if self.outline is None or not touching(visible, [occluder], self.contact_px):
+            if self.outline is None or region.sum() >= self.min_whole * self.outline.sum():
+                self.outline, self.motion = region.copy(), Similarity()
+            return
+        fit = register_outline(self.outline, visible, occluder, [Similarity(), self.motion], self.config)
+        if fit is None:
+            return
+        self.motion, moved = fit
+        self.outline = moved | visible
+        out = np.array(target, dtype=np.float32, copy=True)
+        out[self.outline] = np.maximum(out[self.outline], 1.0)
+        frame.maps["target"] = out
+        state.gated = self.outline.copy()
 
 
 # --- error filters --------------------------------------------------------------------------------

@@ -23,6 +23,7 @@ from langservo.pipeline.filters import (
     SliverConfig,
     TouchingOccluder,
 )
+from langservo.geometry.outline import OutlineConfig
 from langservo.pixels import REFERENCE_WIDTH, at_width
 
 # The paper's Panda set-up servoes at about 10 Hz; these are the controller settings tuned for it
@@ -64,6 +65,8 @@ class TaskRunConfig:
         False: wait for a frame where it is found.
       fill: count the target's outline hidden behind an occluder as target (`FillOccluded.amodal`
         None: the convex hull only).
+      track_outline: place / pour stage: a container partly hidden behind the carried object keeps the
+        outline it had when last seen whole, moved onto each frame (`pipeline.filters.TrackOutline`).
       sliver: grasp stage only (in the place stage the carried object covers half the container from
         one exploratory move to the next, and dropping those views leaves the Jacobian unexplored).
       round_target: par rows of a round target count as satisfied.
@@ -93,6 +96,7 @@ class TaskRunConfig:
     clear_occluders: bool = True
     carried_fallback: bool = True
     fill: FillOccluded | None = FillOccluded()
+    track_outline: OutlineConfig | None = OutlineConfig()
     sliver: SliverConfig | None = SliverConfig()
     round_target: RoundTargetPar | None = RoundTargetPar()
     par_as_angle: ParAngleConfig | None = ParAngleConfig()

@@ -44,6 +44,7 @@ from langservo.pipeline.filters import (
     StageRules,
     StageState,
     TargetGate,
+    TrackOutline,
 )
 from langservo.pipeline.run_config import TaskRunConfig
 from langservo.planning import Plan
@@ -124,6 +125,8 @@ def stage_rules(spec: StageSpec, env: TaskEnvironment, interaction: Interaction,
         maps.append(TargetGate(config.gate))
     if config.fill is not None:
         maps.append(config.fill)
+    if config.track_outline is not None and spec.carries:
+        maps.append(TrackOutline(config.track_outline))
     errors: list[ErrorFilter] = []
     if config.sliver is not None and not spec.carries and not getattr(perception, "judges_partial_results", False):
         errors.append(SliverRule(config.sliver))

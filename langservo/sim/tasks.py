@@ -40,6 +40,9 @@ OPEN_FRACTION = 0.6
 # Share of the image the container must cover, past the object in the hand, at the place stage's
 # viewing pose (at 336 px: 1129 px; a mug seen from the usual 20-34 cm covers 1500-3800).
 PLACE_VIEW_PIXELS = 0.01
+# ... and the share of the container that the object in the hand may not hide there, so the place
+# stage sees the container's whole outline once (the carried object hides it as they are aligned).
+PLACE_VIEW_SHARE = 0.8
 POUR_FRACTION = 0.5
 # How far past the bottle's top the pour row's (top-down) grasp reaches (m; other rows 3.5 cm): held
 # deeper, the palm sat 1 cm over the open mouth and the tilted bottle's pepper jammed against it.
@@ -124,11 +127,14 @@ class TaskScene:
             # pose is judged by what the camera sees past the object in the hand.
             owner = next((o for o in w.objects if o.body == held[0]), None)
             carried = [held[0]] + (owner.particles if owner else [])
-        # A view where the container is well in sight first (PLACE_VIEW_PIXELS of the image past the
-        # object in the hand); failing that, any view that sees it at all.
+        # A view where the container is well in sight first (PLACE_VIEW_PIXELS of the image, and
+        # PLACE_VIEW_SHARE of it, past the object in the hand); failing that, one with PLACE_VIEW_PIXELS
+        # only; failing that, any view that sees it at all.
         cam = w.camera
-        ok = (look_at_object(w, self.target, "top", rng, carried=carried,
-                             min_pixels=int(PLACE_VIEW_PIXELS * cam.width * cam.height))
+        pixels = int(PLACE_VIEW_PIXELS * cam.width * cam.height)
+        ok = (look_at_object(w, self.target, "top", rng, carried=carried, min_pixels=pixels,
+                             min_visible_share=PLACE_VIEW_SHARE)
+              or look_at_object(w, self.target, "top", rng, carried=carried, min_pixels=pixels)
               or look_at_object(w, self.target, "top", rng, carried=carried))
         if carried:
             w.step_time(0.2)

@@ -106,13 +106,15 @@ def sample_hand_pose(target: np.ndarray, kind: ViewKind, rng: np.random.Generato
 
 def look_at_object(world: SimWorld, obj: SceneObject, kind: ViewKind, rng: np.random.Generator,
                    part: str | None = None, sampling: ViewSampling | None = None, roll: float = 0.0,
-                   min_pixels: int | None = None, carried: Sequence[int] = ()) -> bool:
+                   min_pixels: int | None = None, carried: Sequence[int] = (),
+                   min_visible_share: float | None = None) -> bool:
     """Move the arm (teleport) to a random pose of `kind` that sees `obj` (or its `part`).
 
     carried: bodies held in the hand (the grasped object and its contents). They are moved rigidly with
     the hand at every try, before the visibility render, so a pose where the object in the hand hides
     `obj` is refused (checked with the object left behind, a place-stage view could show the container
-    behind the carried object only).
+    behind the carried object only). min_visible_share: also refuse a pose where the carried bodies
+    hide more than this share's complement of what the camera would see of `obj` without them.
 
     Returns False (arm and carried bodies left at the last try) when no sampled pose passed the checks.
     """
@@ -143,9 +145,31 @@ def look_at_object(world: SimWorld, obj: SceneObject, kind: ViewKind, rng: np.ra
         if not (s.u_range[0] * cam.width <= u <= s.u_range[1] * cam.width
                 and s.v_range[0] * cam.height <= v <= s.v_range[1] * cam.height):
             continue
-        obs = world.observe()
-        seg_val = obj.seg_value(link)
-        visible = int((obs.seg == seg_val).sum()) if part else int(((obs.seg & 0xFFFFFF) == obj.body).sum())
-        if visible >= need:
+        visible = _pixels_of(world, obj, link, part)
+        if visible < need:
+            continue
+        if min_visible_share is None or not carried:
+            return True
+        if visible >= min_visible_share * _pixels_without(world, obj, link, part, carried):
             return True
     return False
+
+
+def _pixels_of(world: SimWorld, obj: SceneObject, link: int, part: str | None) -> int:
+    """How many pixels of this camera view show `obj` (or its `part`, link `link`)."""
+    seg = world.observe().seg
+    return int((seg == obj.seg_value(link)).sum()) if part else int(((seg & 0xFFFFFF) == obj.body).sum())
+
+
+def _pixels_without(world: SimWorld, obj: SceneObject, link: int, part: str | None, bodies: Sequence[int]) -> int:
+    """`_pixels_of` with `bodies` out of the view (moved 10 m up for the render, then put back)."""
+    c = world.client
+    kept = [pb.getBasePositionAndOrientation(b, physicsClientId=c) for b in bodies]
+    for b, (pos, orn) in zip(bodies, kept):
+        pb.resetBasePositionAndOrientation(b, [pos[0], pos[1], pos[2] + 10.0], orn, physicsClientId=c)
+    try:
+        return _pixels_of(world, obj, link, part)
+    finally:
+        for b, (pos, orn) in zip(bodies, kept):
+            pb.resetBasePositionAndOrientation(b, pos, orn, physicsClientId=c)
+            pb.resetBaseVelocity(b, [0, 0, 0], [0, 0, 0], physicsClientId=c)
