@@ -207,8 +207,35 @@ def _held_and_below(world: SimWorld, pixel: tuple[float, float] | None, verb: st
     return held, hit
 
 
+def _ray(world: SimWorld, pixel: tuple[float, float] | None) -> tuple[np.ndarray, np.ndarray]:
+    """The camera ray through `pixel` (default gripper point): its origin and unit direction (world)."""
+    cam = world.robot.camera_pose()
+    u, v = pixel if pixel is not None else world.camera.gripper_pixel
+    return cam.t.copy(), cam.R @ pixel_ray(u, v, world.camera)
+
+
+def _first_on(world: SimWorld, origin: np.ndarray, direction: np.ndarray, body: int) -> np.ndarray | None:
+    """Where the ray first meets `body`, past the arm's own links; None when something else comes first."""
+    start = origin
+    for _ in range(8):
+        hit = pb.rayTest(start.tolist(), (start + direction * 2.5).tolist(), physicsClientId=world.client)[0]
+        if hit[0] < 0:
+            return None
+        point = np.array(hit[3])
+        if hit[0] == body:
+            return point
+        if hit[0] != world.robot.body:
+            return None
+        start = point + direction * 1e-3
+    return None
+
+
 def place(world: SimWorld, pixel: tuple[float, float] | None = None, clearance: float = 0.01) -> PrimitiveOutcome:
-    """Carry the held object over the container seen through `pixel`, lower it, open, retract."""
+    """Carry the held object over the container seen through `pixel`, lower it, open, retract.
+
+    The servo aligned the two along the camera ray through `pixel`: the held object's point on that ray
+    goes over where the ray crosses the container's rim plane (the top of its box), then straight down.
+    (An oblique ray meets a deep container's floor far from where it enters it.)"""
     robot = world.robot
     found = _held_and_below(world, pixel, "place", "container")
     if isinstance(found, PrimitiveOutcome):
@@ -216,10 +243,14 @@ def place(world: SimWorld, pixel: tuple[float, float] | None = None, clearance: 
     held, hit = found
     c_lo, c_hi = _aabb(world, hit.body)
     o_lo, o_hi = _aabb(world, held[0])
-    centre = (o_lo + o_hi) / 2
+    origin, d = _ray(world, pixel)
+    aim = origin + d * (c_hi[2] - origin[2]) / d[2] if d[2] < -1e-3 else hit.point
+    ref = _first_on(world, origin, d, held[0])
+    if ref is None:
+        ref = (o_lo + o_hi) / 2
     safe = max(c_hi[2], o_lo[2]) + clearance + 0.02
     hand = robot.hand_pose()
-    shift = np.array([hit.point[0] - centre[0], hit.point[1] - centre[1], safe - o_lo[2]])
+    shift = np.array([aim[0] - ref[0], aim[1] - ref[1], safe - o_lo[2]])
     robot.move_hand_to(Pose(hand.R, hand.t + np.array([0, 0, shift[2]])), duration=0.4)
     hand = robot.hand_pose()
     robot.move_hand_to(Pose(hand.R, hand.t + np.array([shift[0], shift[1], 0])), duration=0.6)
