@@ -214,6 +214,24 @@ def _ray(world: SimWorld, pixel: tuple[float, float] | None) -> tuple[np.ndarray
     return cam.t.copy(), cam.R @ pixel_ray(u, v, world.camera)
 
 
+def _through(world: SimWorld, origin: np.ndarray, direction: np.ndarray, body: int) -> np.ndarray | None:
+    """The middle of the ray's chord through `body` (where it enters, past the arm's own links, and
+    where it leaves); None when the ray meets something else first."""
+    entry = _first_on(world, origin, direction, body)
+    if entry is None:
+        return None
+    start, exit_ = entry + direction * 0.5, entry
+    for _ in range(8):  # back along the ray, past what lies beyond the body (container, table)
+        hit = pb.rayTest(start.tolist(), entry.tolist(), physicsClientId=world.client)[0]
+        if hit[0] < 0:
+            break
+        if hit[0] == body:
+            exit_ = np.array(hit[3])
+            break
+        start = np.array(hit[3]) - direction * 1e-3
+    return (entry + exit_) / 2
+
+
 def _first_on(world: SimWorld, origin: np.ndarray, direction: np.ndarray, body: int) -> np.ndarray | None:
     """Where the ray first meets `body`, past the arm's own links; None when something else comes first."""
     start = origin
@@ -234,7 +252,8 @@ def place(world: SimWorld, pixel: tuple[float, float] | None = None, clearance: 
     """Carry the held object over the container seen through `pixel`, lower it, open, retract.
 
     The servo aligned the two along the camera ray through `pixel`: the held object's point on that ray
-    goes over where the ray crosses the container's rim plane (the top of its box), then straight down.
+    (the middle of the ray's chord through it) goes over where the ray crosses the container's rim plane
+    (the top of its box), then straight down.
     (An oblique ray meets a deep container's floor far from where it enters it.)"""
     robot = world.robot
     found = _held_and_below(world, pixel, "place", "container")
@@ -245,7 +264,7 @@ def place(world: SimWorld, pixel: tuple[float, float] | None = None, clearance: 
     o_lo, o_hi = _aabb(world, held[0])
     origin, d = _ray(world, pixel)
     aim = origin + d * (c_hi[2] - origin[2]) / d[2] if d[2] < -1e-3 else hit.point
-    ref = _first_on(world, origin, d, held[0])
+    ref = _through(world, origin, d, held[0])
     if ref is None:
         ref = (o_lo + o_hi) / 2
     safe = max(c_hi[2], o_lo[2]) + clearance + 0.02

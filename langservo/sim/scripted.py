@@ -79,19 +79,23 @@ def align_gripper(world: "SimWorld", obj: "SceneObject", part: str | None = None
 def align_carried(world: "SimWorld", carried: "SceneObject", container: "SceneObject",
                   height: float = 0.08) -> tuple[float, float]:
     """Teleport the hand (holding `carried`) so that the carried object's centre is `height` m above
-    the container's top centre; returns the container-centre pixel to pass to `place`/`pour`."""
+    the container's top and on the camera ray through the top's centre, as an aligned place servo
+    leaves them; returns that centre's pixel to pass to `place`/`pour`."""
     robot = world.robot
     lo, hi = pb.getAABB(container.body, -1, physicsClientId=world.client)
     top = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2]])
     clo, chi = pb.getAABB(carried.body, -1, physicsClientId=world.client)
     centre = (np.array(clo) + np.array(chi)) / 2
-    hand = robot.hand_pose()
     goal = top + np.array([0, 0, height + (centre[2] - clo[2])])
+    # The camera rides with the hand, `offset` from the carried object's centre: on the ray from the
+    # camera through `top`, the centre lies `offset * rise / offset_z` from `top` (rise: above it).
+    offset = robot.camera_pose().t - centre
+    goal[:2] += offset[:2] * (goal[2] - top[2]) / offset[2]
+    hand = robot.hand_pose()
     # Slowly (<= 0.15 m/s): an open container's contents would fly out of a fast move.
     robot.move_hand_to(Pose(hand.R, hand.t + goal - centre),
                        duration=max(0.5, float(np.linalg.norm(goal - centre)) / 0.15))
     world.step_time(0.3)
     cam = robot.camera_pose()
-    bottom = np.array([top[0], top[1], lo[2] + 0.01])
-    px = project((cam.R.T @ (bottom - cam.t))[None], world.camera)[0]
+    px = project((cam.R.T @ (top - cam.t))[None], world.camera)[0]
     return float(px[0]), float(px[1])
