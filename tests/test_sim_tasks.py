@@ -159,6 +159,24 @@ def test_pick_and_place_success_and_failure():
         assert not ok and "table" in reason
 
 
+def test_place_lowers_the_held_object_along_the_aligned_ray():
+    # The place view's ray is oblique: aimed with the ray's entry point on the lemon (its near
+    # surface), the lemon landed 1.5-1.8 cm off the bowl's axis; with the middle of the ray's chord
+    # through it, 0.04-0.14 cm.
+    with make_world(96) as world:
+        for seed in range(4):
+            scene = reset_task(world, "pp02", np.random.default_rng(seed), view="top", distractors=0)
+            align_gripper(world, scene.carried)
+            assert scene.grasp().ok
+            assert scene.view_place_target(np.random.default_rng(seed))
+            scene.place(align_carried(world, scene.carried, scene.target))
+            ok, reason = scene.check()
+            assert ok, reason
+            lemon, bowl = (np.array(pb.getBasePositionAndOrientation(o.body, physicsClientId=world.client)[0])
+                           for o in (scene.carried, scene.target))
+            assert np.hypot(*(lemon - bowl)[:2]) < 0.005, f"seed {seed}: {lemon - bowl}"
+
+
 def _in_hand(world, body: int) -> Pose:
     pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=world.client)
     return world.robot.hand_pose().inverse().compose(Pose.from_pb(pos, orn))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -135,3 +136,10 @@ def test_parallel_suite_matches_the_serial_one_and_resumes(tmp_path):
     run_suite_parallel(parallel, 2)  # nothing left to do: the shares' logs are kept as they were
     assert (tmp_path / "par" / "workers" / "1-of-2" / "results.jsonl").read_text() == before
     assert len(_records(tmp_path / "par")) == 2
+    # a serial run's folder, run on in parallel over other rows: the attempts it held are kept, not run again
+    run_suite_parallel(dataclasses.replace(serial, tasks=("rg01", "rg02")), 2)
+    grown = _records(tmp_path / "serial")
+    assert sorted(r["task"] for r in grown) == ["pp01", "pp09", "rg01", "rg02"]
+    assert sorted(map(key, [r for r in grown if r["task"].startswith("pp")])) == sorted(map(key, ser))
+    shares = [_records(d) for d in sorted((tmp_path / "serial" / "workers").iterdir())]
+    assert [[r["task"] for r in share] for share in shares] == [["rg01"], ["rg02"]]

@@ -245,34 +245,46 @@ def run_suite_parallel(config: SuiteConfig, workers: int) -> dict[str, Any]:
     shares of the targets; their attempts are merged into OUT/results.jsonl and OUT's table.
 
     Resumable like `run_suite` when rerun with the same `workers` (each share keeps its own log in
-    OUT/workers/). Results do not depend on the number of workers: every attempt's scene comes from
-    (seed, task, attempt) alone. Give model perception `threads` so that workers x threads <= cores.
+    OUT/workers/). Rows whose attempts OUT/results.jsonl already holds in full (a serial run's, an earlier
+    merge's) are not run again, and the merge keeps them. Results do not depend on the number of workers:
+    every attempt's scene comes from (seed, task, attempt) alone. Give model perception `threads` so that
+    workers x threads <= cores.
     """
     import multiprocessing as mp
     import os
 
     from langservo.pipeline.lifetime import worker_init
 
-    shares = worker_shares(config, workers)
-    if len(shares) == 1:
+    if len(worker_shares(config, workers)) == 1:
         return run_suite(config)
     with RunFolder(config.out_dir) as folder:
         out = Path(config.out_dir)
         merged = AttemptLog.for_folder(out)
-        meta = {**_meta(config), "workers": len(shares)}
+        meta = {**_meta(config), "workers": workers}
         _check_settings(folder, config, merged, meta)
+        left = _rows_left(config, merged)
+        shares = worker_shares(dataclasses.replace(config, tasks=left), workers) if left else []
         # Fail here, before any process starts or any robot moves, if a model cannot be loaded.
         for mode in config.perceptions:
             config.factory(mode).prepare()
-        # Workers die with this process (killed included); leaving the block (Ctrl-C, SIGTERM) stops them.
-        with mp.get_context("spawn").Pool(len(shares), initializer=worker_init, initargs=(os.getpid(),)) as pool:
-            pool.map(_run_share, shares, chunksize=1)
-        records = [r for share in shares for r in AttemptLog.for_folder(share.out_dir).records]
-        write_log(out / LOG_NAME, records)
+        if shares:
+            # Workers die with this process (killed included); leaving the block (Ctrl-C, SIGTERM) stops them.
+            with mp.get_context("spawn").Pool(len(shares), initializer=worker_init, initargs=(os.getpid(),)) as pool:
+                pool.map(_run_share, shares, chunksize=1)
+        share_records = [r for share in shares for r in AttemptLog.for_folder(share.out_dir).records
+                         if r["task"] in share.tasks]
+        ran = {r["task"] for r in share_records}  # a row comes wholly from one log: the share's, if it ran it
+        write_log(out / LOG_NAME, [r for r in merged.records if r["task"] not in ran] + share_records)
         merged = AttemptLog.for_folder(out)
         acc = planner_row_accuracy()
         paths = write_report(merged, out, planner_row_acc=acc, meta=_run_meta(merged, meta))
     return _summary(merged, acc, meta, paths)
+
+
+def _rows_left(config: SuiteConfig, log: AttemptLog) -> tuple[str, ...]:
+    """The ids of `config`'s rows that still need an attempt in some perception mode, in table order."""
+    return tuple(row.id for row in config.rows()
+                 if any(attempts_needed(log.successes(row.id, m), config.attempts) for m in config.perceptions))
 
 
 def merge_runs(run_dirs: Sequence[Path], out_dir: Path, meta: dict[str, Any] | None = None) -> dict[str, Path]:
