@@ -14,6 +14,7 @@ from langservo.control import UIBVSConfig
 from langservo.control.config import AdaptiveGain
 from langservo.geometry import FeatureConfig
 from langservo.geometry.gating import GateConfig
+from langservo.geometry.outline import OutlineConfig
 from langservo.pipeline.axes import POINT_AXES, ROTATION_AXIS
 from langservo.pipeline.filters import (
     FillOccluded,
@@ -23,7 +24,6 @@ from langservo.pipeline.filters import (
     SliverConfig,
     TouchingOccluder,
 )
-from langservo.geometry.outline import OutlineConfig
 from langservo.pixels import REFERENCE_WIDTH, at_width
 
 # The paper's Panda set-up servoes at about 10 Hz; these are the controller settings tuned for it

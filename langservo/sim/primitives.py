@@ -63,13 +63,17 @@ class RayHit:
     point: np.ndarray  # (3,) world m
 
 
-def cast_pixel(world: SimWorld, pixel: tuple[float, float] | None, exclude: Iterable[int] = ()) -> RayHit | None:
-    """First surface along the camera ray through `pixel` (default gripper point), skipping bodies."""
+def _ray(world: SimWorld, pixel: tuple[float, float] | None) -> tuple[np.ndarray, np.ndarray]:
+    """The camera ray through `pixel` (default gripper point): its origin and unit direction (world)."""
     cam = world.robot.camera_pose()
     u, v = pixel if pixel is not None else world.camera.gripper_pixel
-    d = cam.R @ pixel_ray(u, v, world.camera)
+    return cam.t.copy(), cam.R @ pixel_ray(u, v, world.camera)
+
+
+def cast_pixel(world: SimWorld, pixel: tuple[float, float] | None, exclude: Iterable[int] = ()) -> RayHit | None:
+    """First surface along the camera ray through `pixel` (default gripper point), skipping bodies."""
+    start, d = _ray(world, pixel)
     skip = set(exclude) | {world.robot.body}
-    start = cam.t.copy()
     step, last = 1e-3, None
     for _ in range(24):  # step past skipped bodies (fingers, hand, the carried object, its contents)
         end = start + d * 2.5
@@ -205,13 +209,6 @@ def _held_and_below(world: SimWorld, pixel: tuple[float, float] | None, verb: st
     if hit is None or hit.body in world.static_bodies:
         return PrimitiveOutcome(verb, False, f"{verb}: no {what} on the ray through the aligned pixel")
     return held, hit
-
-
-def _ray(world: SimWorld, pixel: tuple[float, float] | None) -> tuple[np.ndarray, np.ndarray]:
-    """The camera ray through `pixel` (default gripper point): its origin and unit direction (world)."""
-    cam = world.robot.camera_pose()
-    u, v = pixel if pixel is not None else world.camera.gripper_pixel
-    return cam.t.copy(), cam.R @ pixel_ray(u, v, world.camera)
 
 
 def _through(world: SimWorld, origin: np.ndarray, direction: np.ndarray, body: int) -> np.ndarray | None:
