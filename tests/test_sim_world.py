@@ -28,6 +28,8 @@ def test_observation_shapes_and_types(world):
     assert obs.depth.shape == (96, 96) and obs.depth.dtype == np.float32
     assert obs.seg.shape == (96, 96) and obs.seg.dtype == np.int32
     assert 0.02 < float(obs.depth.min()) < float(obs.depth.max()) <= 3.0
+    with pytest.raises(ValueError, match="min_visible_share"):
+        look_at_object(world, world.find("lemon"), "top", np.random.default_rng(0), min_visible_share=1.5)
 
 
 def test_gripper_point_projects_to_paper_heuristic(world):

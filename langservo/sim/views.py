@@ -113,11 +113,13 @@ def look_at_object(world: SimWorld, obj: SceneObject, kind: ViewKind, rng: np.ra
     carried: bodies held in the hand (the grasped object and its contents). They are moved rigidly with
     the hand at every try, before the visibility render, so a pose where the object in the hand hides
     `obj` is refused (checked with the object left behind, a place-stage view could show the container
-    behind the carried object only). min_visible_share: also refuse a pose where the carried bodies
-    hide more than this share's complement of what the camera would see of `obj` without them.
+    behind the carried object only). min_visible_share: also refuse a pose where less than this share
+    of what the camera would see of `obj` without the carried bodies stays visible past them.
 
     Returns False (arm and carried bodies left at the last try) when no sampled pose passed the checks.
     """
+    if min_visible_share is not None and not 0 < min_visible_share <= 1:
+        raise ValueError(f"min_visible_share must be in (0, 1], got {min_visible_share}")
     s = sampling or ViewSampling()
     cam = world.camera
     link = obj.link_index(part) if part else -1
