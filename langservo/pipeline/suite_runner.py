@@ -236,8 +236,36 @@ def worker_shares(config: SuiteConfig, workers: int) -> list[SuiteConfig]:
             for k, share in enumerate(shares)]
 
 
-def _run_share(config: SuiteConfig) -> None:
+def _run_share(config: SuiteConfig, parent_pid: int) -> None:
+    from langservo.pipeline.lifetime import worker_init
+
+    worker_init(parent_pid)
     run_suite(config, log=lambda line: print(line, flush=True))
+
+
+def _run_shares(shares: Sequence[SuiteConfig]) -> None:
+    """Each share in its own process. Plain processes, not a Pool: a Pool worker that finished its share
+    waits for the next task holding the task queue's lock, and Pool.terminate on Ctrl-C then blocks on
+    that lock. Leaving (Ctrl-C, SIGTERM, a failed share) stops them all."""
+    import multiprocessing as mp
+    import os
+
+    ctx = mp.get_context("spawn")
+    procs = [ctx.Process(target=_run_share, args=(share, os.getpid())) for share in shares]
+    try:
+        for p in procs:
+            p.start()
+        for p in procs:
+            p.join()
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+        for p in procs:
+            p.join(5)
+    failed = [(share.out_dir.name, p.exitcode) for share, p in zip(shares, procs) if p.exitcode != 0]
+    if failed:
+        raise RuntimeError(f"suite workers failed (share, exit code): {failed}; rerun the same command to resume")
 
 
 def run_suite_parallel(config: SuiteConfig, workers: int) -> dict[str, Any]:
@@ -250,11 +278,6 @@ def run_suite_parallel(config: SuiteConfig, workers: int) -> dict[str, Any]:
     every attempt's scene comes from (seed, task, attempt) alone. Give model perception `threads` so that
     workers x threads <= cores.
     """
-    import multiprocessing as mp
-    import os
-
-    from langservo.pipeline.lifetime import worker_init
-
     if len(worker_shares(config, workers)) == 1:
         return run_suite(config)
     with RunFolder(config.out_dir) as folder:
@@ -268,9 +291,7 @@ def run_suite_parallel(config: SuiteConfig, workers: int) -> dict[str, Any]:
         for mode in config.perceptions:
             config.factory(mode).prepare()
         if shares:
-            # Workers die with this process (killed included); leaving the block (Ctrl-C, SIGTERM) stops them.
-            with mp.get_context("spawn").Pool(len(shares), initializer=worker_init, initargs=(os.getpid(),)) as pool:
-                pool.map(_run_share, shares, chunksize=1)
+            _run_shares(shares)  # workers die with this process (killed included)
         share_records = [r for share in shares for r in AttemptLog.for_folder(share.out_dir).records
                          if r["task"] in share.tasks]
         ran = {r["task"] for r in share_records}  # a row comes wholly from one log: the share's, if it ran it
