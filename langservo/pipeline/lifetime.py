@@ -41,7 +41,7 @@ def die_with_parent(parent_pid: int) -> None:
 
 
 def worker_init(parent_pid: int) -> None:
-    """Pool initializer: die with the parent; leave Ctrl-C to the parent, which stops the pool."""
+    """A suite worker's first step: die with the parent; leave Ctrl-C to the parent, which stops the workers."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(parent_pid)
 
