@@ -42,6 +42,11 @@ class StageState:
         """The masks of what stands in front of the target: the arm, the carried object."""
         return [m for m in (self.self_mask, self.carried_mask) if m is not None]
 
+    def front(self) -> np.ndarray | None:
+        """The union of `occluders()` (H, W) bool, or None when there is none."""
+        occluders = self.occluders()
+        return np.logical_or.reduce(occluders) if occluders else None
+
 
 @dataclass
 class Frame:
@@ -163,9 +168,7 @@ class FillOccluded:
     amodal: AmodalConfig | None = AmodalConfig()
 
     def apply(self, frame: Frame, state: StageState) -> None:
-        occluder = state.self_mask
-        if state.carried_mask is not None:
-            occluder = state.carried_mask if occluder is None else (occluder | state.carried_mask)
+        occluder = state.front()
         if occluder is not None:
             frame.maps["target"] = fill_occluded(frame.maps["target"], occluder, state.threshold, self.amodal)
 
@@ -186,8 +189,9 @@ class TrackOutline:
     def apply(self, frame: Frame, state: StageState) -> None:
         target = frame.maps["target"]
         region = target >= state.threshold
-        occluders = state.occluders()
-        occluder = np.logical_or.reduce(occluders) if occluders else np.zeros(region.shape, bool)
+        occluder = state.front()
+        if occluder is None:
+            occluder = np.zeros(region.shape, bool)
         visible = region & ~occluder
         if not visible.any():
             return

@@ -189,9 +189,9 @@ class Stage:
     def _hint_static(self) -> None:
         """Tell a tracking perception (`set_static`) what moves with the camera, as the rules found it."""
         hint = getattr(self.perception, "set_static", None)
-        occluders = self.state.occluders()
-        if callable(hint) and occluders:
-            hint(np.logical_or.reduce(occluders))
+        front = self.state.front()
+        if callable(hint) and front is not None:
+            hint(front)
 
     def _keep(self, frame: Frame, err: StackedError | None) -> np.ndarray | None:
         """Record the frame's outcome in the shared state and return the controller's vector."""
