@@ -6,6 +6,8 @@ publishes a task, or publishes malformed camera images. Used by tests/test_ros_l
         # node's overlays too, the first few saved with their camera frame as OUT-overlayN.npz
     python tests/ros_probe.py task "put the strawberry in the bowl"
     python tests/ros_probe.py badimage ENCODING WIDTH HEIGHT   # 10 Hz until killed
+    python tests/ros_probe.py move VZ SECONDS   # twists at 30 Hz, then zero and at once the gripper
+        # service: prints the gripper point before and after as JSON
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import rospy
 from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import SetBool
 
 TOPICS = {
     "/servo/command": TwistStamped,
@@ -104,6 +107,34 @@ def badimage(encoding: str, width: int, height: int) -> None:
         rate.sleep()
 
 
+def _gripper_point() -> list[float]:
+    """Where the sim's gripper point is, from its answer to an open (a no-op on an open gripper)."""
+    rospy.wait_for_service("/gripper", 30)
+    msg = rospy.ServiceProxy("/gripper", SetBool)(False).message
+    return [float(x) for x in msg.split("(", 1)[1].split(")", 1)[0].split(",")]
+
+
+def move(vz: float, seconds: float) -> None:
+    pub = rospy.Publisher("/servo/command", TwistStamped, queue_size=1, tcp_nodelay=True)
+    end = time.time() + 20
+    while pub.get_num_connections() == 0 and time.time() < end:
+        time.sleep(0.05)
+    before = _gripper_point()
+    t0 = time.time()
+    msg = TwistStamped()
+    while time.time() < t0 + seconds:
+        msg.header.stamp = rospy.Time.now()
+        msg.twist.linear.z = vz
+        pub.publish(msg)
+        time.sleep(1 / 30)
+    msg.header.stamp = rospy.Time.now()
+    msg.twist.linear.z = 0.0
+    pub.publish(msg)
+    commanded = vz * (msg.header.stamp.to_sec() - t0)
+    after = _gripper_point()
+    print(json.dumps({"before": before, "after": after, "commanded": commanded}), flush=True)
+
+
 if __name__ == "__main__":
     what = sys.argv[1]
     rospy.init_node(f"probe_{what}", anonymous=True, disable_signals=False)
@@ -111,5 +142,7 @@ if __name__ == "__main__":
         record(sys.argv[2], "--joint" in sys.argv[3:], "--overlay" in sys.argv[3:])
     elif what == "task":
         task(sys.argv[2])
+    elif what == "move":
+        move(float(sys.argv[2]), float(sys.argv[3]))
     else:
         badimage(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]))

@@ -153,6 +153,12 @@ def test_pick_and_place_runs_both_stages_on_a_fake_world():
     assert env.calls[0].startswith("grasp") and env.calls[1] == "view" and env.calls[2].startswith("place")
     assert perception.resets == 2  # a fresh annotation per stage
     assert {e.stage for e in events} == {"grasp", "place"}
+    # The lemon is segmented on the place stage's first frame (the Jacobian estimate's, no step): every
+    # place step still carries its region, for a primitive that reads the depths under it.
+    place = [e for e in events if e.stage == "place"]
+    assert all("carried" not in e.maps and e.carried is not None for e in place)
+    assert all(np.array_equal(e.carried, place[0].carried) for e in place) and place[0].carried.sum() > 10
+    assert all(e.carried is None for e in events if e.stage == "grasp")
     assert result.history and len(result.history) == sum(s.iterations for s in result.stages)
     # the robot's unservoed axes were never commanded
     assert all(c[2] == 0 and c[3] == 0 for c in env.robot.commands)

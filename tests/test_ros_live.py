@@ -194,10 +194,12 @@ def test_strawberry_in_the_bowl_through_ros(ros: Ros) -> None:
     assert result["success"], result
     assert [s["stage"] for s in result["stages"]] == ["grasp", "place"]
     assert all(s["converged"] for s in result["stages"])
+    # The strawberry's depth was measured (its region comes from the place stage's first frame).
+    assert "assumed" not in result["stages"][1]["primitive"]["reason"], result["stages"][1]
     t_done = time.time()
     truth = ros.wait_for(lambda r: r["topic"] == "/langservo_sim/test/ground_truth" and r["t"] > t_done + 1.0,
                          10, "the ground truth after the run")
-    assert json.loads(truth["data"])["success"], truth
+    assert json.loads(truth["data"])["success"], (truth, [s["primitive"] for s in result["stages"]])
 
 
 def test_camera_lost_mid_stage_zeroes_commands_and_ends_the_run(ros: Ros) -> None:
@@ -305,3 +307,15 @@ def test_joint_space_commands_move_the_arm_as_commanded(ros: Ros) -> None:
     states = [r for r in ros.topic("/joint_states") if commands[0]["t"] <= r["t"] <= commands[-1]["t"] + 1.0]
     moved = np.asarray(states[-1]["q"][:7]) - np.asarray(states[0]["q"][:7])
     assert np.linalg.norm(moved - commanded) < 0.3 * np.linalg.norm(commanded), (moved, commanded)
+
+
+def test_a_service_call_finds_the_motion_commanded_before_it_done(ros: Ros) -> None:
+    # The gripper opened at the end of a descent must open where the descent ended: the sim runs the
+    # commands sent before a service call, then the call (the gripper point is reported to the mm).
+    ros.langservo("sim", "sim", SIM_ARGS)
+    out = subprocess.run([sys.executable, str(PROBE), "move", "0.05", "0.6"], env=ros.env, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr + ros.log("sim")[-2000:]
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    moved = float(np.linalg.norm(np.subtract(r["after"], r["before"])))
+    assert abs(moved - r["commanded"]) < 0.1 * r["commanded"], r

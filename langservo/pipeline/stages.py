@@ -58,7 +58,10 @@ class StepEvent:
     """What one control iteration saw, for videos and progress bars.
 
     `maps`: saliency (H, W) float32 per feature source ("target", "carried") of this frame;
-    `features`: the interaction's features by source; `error`: the stacked error (None when lost).
+    `features`: the interaction's features by source; `error`: the stacked error (None when lost);
+    `carried`: the carried object's region (H, W) bool as the stage measured it on its first frame
+    (None: no carried object, or none found). That frame is the Jacobian estimate's, which is no step,
+    and later frames do not segment it again.
     """
 
     stage: str
@@ -68,6 +71,7 @@ class StepEvent:
     features: dict[str, SaliencyFeatures]
     error: StackedError | None
     constraints: list[ConstraintSpec]
+    carried: np.ndarray | None = None
 
 
 OnStep = Callable[[StepEvent], None]
@@ -222,7 +226,7 @@ class Stage:
             return
         self.on_step(StepEvent(self.name, record, self.frame.image, dict(self.frame.maps),
                                dict(self.interaction.features), self.state.last_error,
-                               list(self.interaction.specs)))
+                               list(self.interaction.specs), self.state.carried_mask))
 
 
 def build_stage(spec: StageSpec, env: TaskEnvironment, perception: Perception, size: tuple[int, int],

@@ -24,6 +24,7 @@ import numpy as np
 
 from langservo.outcome import PrimitiveOutcome
 from langservo.ros.config import NodeConfig
+from langservo.ros.lowering import lowering
 from langservo.ros.safety import CommandChannel, Frame, FrameBuffer, RunFault
 
 Pixel = tuple[float, float]
@@ -278,13 +279,12 @@ class BridgeTaskEnvironment:
             raise RunFault("no label masks: set ~masks_topic and ~masks_legend_topic")
         return self.masks.lookup(phrase, self.frame.stamp, self.frame.rgb.shape[:2])
 
-    def note_maps(self, maps: dict[str, np.ndarray]) -> None:
-        """The last step's saliency maps by source (the primitives read the depths under them). The carried
-        object is segmented on the place stage's first frame only, so its map is kept from there."""
-        carried = self.maps.get("carried")
+    def note_maps(self, maps: dict[str, np.ndarray], carried: np.ndarray | None = None) -> None:
+        """The last step's saliency maps by source and the carried object's region (`StepEvent.carried`):
+        the primitives read the depths under them."""
         self.maps = dict(maps)
-        if "carried" not in self.maps and carried is not None:
-            self.maps["carried"] = carried
+        if carried is not None:
+            self.maps["carried"] = carried.astype(np.float32)
 
     def grasp(self, pixel: Pixel | None = None) -> PrimitiveOutcome:
         return self._grasp("grasp", pixel, self.config.lift)
@@ -299,7 +299,7 @@ class BridgeTaskEnvironment:
         return PrimitiveOutcome("pull", True, "pull: grasped the handle and pulled back along the approach axis")
 
     def view_place_target(self) -> PrimitiveOutcome:
-        self.maps.pop("carried", None)  # a new view: the next stage segments the carried object afresh
+        self.maps = {}  # a new view: what the last stage saw is gone
         link = self._robot.link
         if link.view is None:
             self._robot.move(-self._approach() * self.config.lift, self.config.primitive_speed)
@@ -309,15 +309,15 @@ class BridgeTaskEnvironment:
         return PrimitiveOutcome("view_place_target", bool(ok), msg or "viewing pose service called")
 
     def place(self, pixel: Pixel | None = None) -> PrimitiveOutcome:
-        self._lower_over(pixel, self.config.place_clearance)
+        how = self._lower_over(pixel, self.config.place_clearance)
         self._gripper(False)
         self._robot.move(-self._approach() * self.config.retreat, self.config.primitive_speed)
-        return PrimitiveOutcome("place", True, "place: lowered along the aligned ray and released")
+        return PrimitiveOutcome("place", True, f"place: {how} and released")
 
     def pour(self, pixel: Pixel | None = None) -> PrimitiveOutcome:
-        self._lower_over(pixel, 0.1)
+        how = self._lower_over(pixel, 0.1)
         self._robot.move(np.zeros(3), self.config.primitive_speed, rotation=np.array([math.radians(125), 0, 0]))
-        return PrimitiveOutcome("pour", True, "pour: tilted about the fingers' axis over the aligned ray")
+        return PrimitiveOutcome("pour", True, f"pour: {how} and tilted about the fingers' axis")
 
     def holding(self) -> bool:
         return self._holding
@@ -414,29 +414,15 @@ class BridgeTaskEnvironment:
         radius = math.sqrt(float(extra) / math.pi) * z / self._K(self.frame.rgb.shape)[0, 0]
         return z + min(radius, c.grasp_reach + 0.02)
 
-    def _lower_over(self, pixel: Pixel | None, clearance: float) -> None:
-        """Move the carried object along the camera ray through `pixel` until its underside is `clearance`
-        m short of the target's median seen depth (into a container, past its rim: released low, the object
-        falls little and lands where the ray points); without depth, `approach_distance` stands in."""
+    def _lower_over(self, pixel: Pixel | None, clearance: float) -> str:
+        """Move the carried object along the camera ray through `pixel` as `lowering` says (without depth,
+        `approach_distance` stands in for the target's); returns what it did, in words."""
         c = self.config
-        ray, _ = self._ray(pixel)
-        carried = self.maps.get("carried")
-        target = self.maps.get("target")
-        held = carried >= 0.5 if carried is not None else None
-        rim = self._depths(target >= 0.5 if held is None else (target >= 0.5) & ~held) if target is not None \
-            else np.zeros(0)
-        obj = self._depths(held) if held is not None else np.zeros(0)
+        ray, (u, v) = self._ray(pixel)
+        maps = {k: self.maps[k] >= 0.5 for k in ("target", "carried") if self.maps.get(k) is not None}
         g = np.asarray(c.grasp_point, dtype=float)
-        # The target's map counts the carried object's pixels inside the target's outline as target
-        # (occlusion filling): depths within reach of the fingers are the object in the hand, not the target.
-        rim = rim[rim > g[2] + 0.05]
-        z_rim = float(np.median(rim)) if rim.size else c.approach_distance
-        if obj.size:
-            K = self._K(self.frame.rgb.shape)
-            radius = math.sqrt(float(held.sum()) / math.pi) * float(np.median(obj)) / K[0, 0]
-            z_bottom = float(np.median(obj)) + radius
-        else:
-            z_bottom = g[2] + 0.03
-        step = (z_rim - z_bottom - clearance)
-        if step > 0:
-            self._robot.move(ray * step, c.primitive_speed / 2)  # ray has z = 1: the depth changes by `step`
+        low = lowering(self.frame.depth, maps.get("target"), maps.get("carried"), self._K(self.frame.rgb.shape)[0, 0],
+                       float(g[2]), clearance, c.approach_distance)
+        if low.step > 0:
+            self._robot.move(ray * low.step, c.primitive_speed / 2)
+        return low.describe((u, v))

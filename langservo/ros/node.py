@@ -171,7 +171,8 @@ class ServoNode:
         try:
             self._cmd_pub.publish(msg)
         except rospy.ROSException:
-            if not rospy.is_shutdown():  # after shutdown the topic is closed: the robot's dead-man holds it
+            # Once shutdown is asked the topics close, the timer may still tick: the robot's dead-man holds it.
+            if not rospy.core.is_shutdown_requested():
                 raise
 
     def _gripper(self, close: bool) -> tuple[bool, str]:
@@ -215,7 +216,7 @@ class ServoNode:
         self._publish_result(out)
 
     def _on_step(self, event: Any) -> None:
-        self.env.note_maps(event.maps)
+        self.env.note_maps(event.maps, event.carried)
         r = event.record
         self._progress({"event": "step", "stage": event.stage, "iteration": int(r.iteration), "lost": bool(r.lost),
                         "error_norm": None if not np.isfinite(r.error_norm) else round(float(r.error_norm), 3)})

@@ -23,6 +23,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import pybullet as pb
 import rospy
 from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
@@ -102,13 +103,13 @@ class SimRobotNode:
 
     # --- jobs (main loop) ------------------------------------------------------------------------
     def _grip(self, close: bool) -> SetBoolResponse:
-        if not close:
-            self.robot.open_gripper()
-            return SetBoolResponse(success=True, message="opened")
-        self.robot.close_gripper()
-        held = self.robot.holding() is not None
         tool = self.robot.tool_pose().t
         where = f"gripper point at ({tool[0]:.3f}, {tool[1]:.3f}, {tool[2]:.3f}) m"
+        if not close:
+            self.robot.open_gripper()
+            return SetBoolResponse(success=True, message="opened, " + where)
+        self.robot.close_gripper()
+        held = self.robot.holding() is not None
         return SetBoolResponse(success=held,
                                message=("closed on an object, " if held else "closed on nothing, ") + where)
 
@@ -123,6 +124,10 @@ class SimRobotNode:
         next_frame = next_joints = next_truth = last
         while not rospy.is_shutdown():
             while not self._jobs.empty():
+                # A service call comes after the commands sent before it: they run first, as a real arm
+                # has moved until the call (a gripper opened mid-descent would drop the object high).
+                now = time.time()
+                self._advance(max(last, now - 1.0), now)
                 job, out, done = self._jobs.get()
                 try:
                     out.append(job())
@@ -141,11 +146,18 @@ class SimRobotNode:
                 self._publish_joints(now)
                 next_joints = max(next_joints + 1.0 / cfg.joint_state_rate, now)
             if now >= next_truth:
-                ok, why = self.env.check()
-                self._truth_pub.publish(String(json.dumps({"success": ok, "reason": why,
-                                                           "holding": self.robot.holding() is not None})))
+                self._truth_pub.publish(String(json.dumps(self._truth())))
                 next_truth = now + 0.5
             time.sleep(max(0.0, min(next_frame, next_joints) - time.time()) if self._jobs.empty() else 0.0)
+
+    def _truth(self) -> dict:
+        """The scene's success and reason, and where its task's objects are (world x, y, z in m)."""
+        ok, why = self.env.check()
+        scene = self.env.scene
+        where = {role: [round(float(x), 4) for x in pb.getBasePositionAndOrientation(
+                     o.body, physicsClientId=self.world.client)[0]]
+                 for role, o in (("target", scene.target), ("carried", scene.carried)) if o is not None}
+        return {"success": ok, "reason": why, "holding": self.robot.holding() is not None, "objects": where}
 
     def _advance(self, t0: float, t1: float) -> None:
         """Wall time [t0, t1]: each command for the time it counted (dead-man), physics for the rest."""
