@@ -27,6 +27,7 @@ from langservo.pipeline.filters import (
     LostNearGoal,
     ParAngleConfig,
     ParAsAngle,
+    ImpliedP2L,
     RoundTargetPar,
     SliverConfig,
     SliverRule,
@@ -102,8 +103,8 @@ def test_the_default_stages_rules_in_order():
     assert kinds(grasp.map_filters) == [ArmMask, ClearOccluders, TargetGate, FillOccluded]
     assert kinds(place.map_filters) == [ArmMask, CarriedGate, CarriedMask, CarriedFallback, ClearOccluders,
                                         TargetGate, FillOccluded, TrackOutline]
-    assert kinds(grasp.error_filters) == [SliverRule, RoundTargetPar, ParAsAngle]
-    assert kinds(place.error_filters) == [RoundTargetPar, ParAsAngle, HiddenBehindCarried]
+    assert kinds(grasp.error_filters) == [SliverRule, ImpliedP2L, RoundTargetPar, ParAsAngle]
+    assert kinds(place.error_filters) == [ImpliedP2L, RoundTargetPar, ParAsAngle, HiddenBehindCarried]
     assert kinds(grasp.occlusion_rules) == kinds(place.occlusion_rules) == [TouchingOccluder, LostNearGoal]
 
 
@@ -115,6 +116,7 @@ def test_the_default_stages_rules_in_order():
     ("fill", None, FillOccluded),
     ("track_outline", None, TrackOutline),
     ("sliver", None, SliverRule),
+    ("implied_p2l", False, ImpliedP2L),
     ("round_target", None, RoundTargetPar),
     ("par_as_angle", None, ParAsAngle),
     ("hidden_behind_carried", None, HiddenBehindCarried),
@@ -304,6 +306,22 @@ def test_round_target_par_zeroes_the_par_rows_of_a_round_target():
         out = rule.apply(err, f, StageState(0.5))
         assert np.array_equal(out.part(GRASP[0]), err.part(GRASP[0]))
         assert (out.part(GRASP[1]) == 0).all() == zeroed
+
+
+def test_p2l_beside_p2p_from_the_same_point_counts_as_satisfied():
+    # The pepper bottle seen from straight above (held-out seeds 6-9): a round region's axis is noise,
+    # and its p2l row held the p2p motion back. Beside p2p it adds nothing; alone it is the whole servo.
+    p2l, p2p = ConstraintSpec("p2l"), ConstraintSpec("p2p")
+    for region in (disc(30, 70, 8), bar(30, 70, 12, 3)):
+        feats = {"gripper": gripper_features(W, H), "target": saliency_features(region.astype(np.float32))}
+        f = frame(region)
+        f.target = feats["target"]
+        both = constraint_errors([p2l, p2p], feats)
+        assert abs(float(both.part(p2l)[0])) > 1.0  # the region's centre is off the gripper's point
+        out = ImpliedP2L().apply(both, f, StageState(0.5))
+        assert np.array_equal(out.part(p2p), both.part(p2p)) and float(out.part(p2l)[0]) == 0.0
+        alone = constraint_errors([p2l], feats)
+        assert np.array_equal(ImpliedP2L().apply(alone, f, StageState(0.5)).vector, alone.vector)
 
 
 def test_par_as_angle_servoes_the_angle_continued_across_90_degrees():

@@ -244,6 +244,25 @@ class SliverRule:
         return error
 
 
+class ImpliedP2L:
+    """A p2l row from a point that a p2p row also takes to the target's centre is implied by it (the
+    centre lies on the target's axis): it counts as satisfied. Servoed, it adds only the axis's noise,
+    which is all a round region has, and that held the p2p motion back. A p2l row alone stays."""
+
+    def apply(self, error: StackedError | None, frame: Frame, state: StageState) -> StackedError | None:
+        if error is None:
+            return None
+        centred = {spec.source for spec, _ in error.parts if spec.kind == "p2p" and spec.target == "target"}
+        rows = [sl for spec, sl in error.parts if spec.kind == "p2l" and spec.target == "target"
+                and spec.source in centred]
+        if not rows:
+            return error
+        vector = error.vector.copy()
+        for sl in rows:
+            vector[sl] = 0.0
+        return _with_vector(error, vector)
+
+
 @dataclass(frozen=True)
 class RoundTargetPar:
     """A region this round (major/minor eigenvalue ratio under `min_elongation`) has no reliable

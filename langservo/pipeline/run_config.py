@@ -69,6 +69,7 @@ class TaskRunConfig:
         outline it had when last seen whole, moved onto each frame (`pipeline.filters.TrackOutline`).
       sliver: grasp stage only (in the place stage the carried object covers half the container from
         one exploratory move to the next, and dropping those views leaves the Jacobian unexplored).
+      implied_p2l: a p2l row beside a p2p row from the same point to the target counts as satisfied.
       round_target: par rows of a round target count as satisfied.
       par_as_angle: servo the par angle, continued across +-90 deg, instead of its sine.
       hidden_behind_carried: place stage: a target vanished behind the carried object is aligned.
@@ -98,6 +99,7 @@ class TaskRunConfig:
     fill: FillOccluded | None = FillOccluded()
     track_outline: OutlineConfig | None = OutlineConfig()
     sliver: SliverConfig | None = SliverConfig()
+    implied_p2l: bool = True
     round_target: RoundTargetPar | None = RoundTargetPar()
     par_as_angle: ParAngleConfig | None = ParAngleConfig()
     hidden_behind_carried: HiddenBehindCarried | None = HiddenBehindCarried()

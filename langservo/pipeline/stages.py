@@ -36,6 +36,7 @@ from langservo.pipeline.filters import (
     ClearOccluders,
     ErrorFilter,
     Frame,
+    ImpliedP2L,
     LostNearGoal,
     MapFilter,
     OcclusionRule,
@@ -134,6 +135,8 @@ def stage_rules(spec: StageSpec, env: TaskEnvironment, interaction: Interaction,
     errors: list[ErrorFilter] = []
     if config.sliver is not None and not spec.carries and not getattr(perception, "judges_partial_results", False):
         errors.append(SliverRule(config.sliver))
+    if config.implied_p2l:
+        errors.append(ImpliedP2L())
     if config.round_target is not None:
         errors.append(config.round_target)
     if config.par_as_angle is not None:
