@@ -24,7 +24,7 @@ import numpy as np
 
 from langservo.outcome import PrimitiveOutcome
 from langservo.ros.config import NodeConfig
-from langservo.ros.lowering import lowering
+from langservo.ros.lowering import lowering, region_radius, seen_depths
 from langservo.ros.safety import CommandChannel, Frame, FrameBuffer, RunFault
 
 Pixel = tuple[float, float]
@@ -348,13 +348,6 @@ class BridgeTaskEnvironment:
         K = self._K(self.frame.rgb.shape)
         return np.array([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], 1.0]), (u, v)
 
-    def _depths(self, region: np.ndarray) -> np.ndarray:
-        d = self.frame.depth if self.frame is not None else None
-        if d is None or d.shape != region.shape:
-            return np.zeros(0)
-        vals = d[region]
-        return vals[np.isfinite(vals) & (vals > 0)]
-
     def _gripper(self, close: bool) -> bool:
         ok, msg = self._robot.link.gripper(close)
         self._after_call()
@@ -404,14 +397,14 @@ class BridgeTaskEnvironment:
             extra = None
         else:
             extra = region.sum()
-        depths = self._depths(region)
+        depths = seen_depths(self.frame.depth, region)
         depths = depths[depths > fingertips + 0.005]  # what lies past the fingertips, not the fingers
         if not depths.size:
             return c.approach_distance
         z = float(np.median(depths))
         if extra is None:
             return z + c.grasp_reach
-        radius = math.sqrt(float(extra) / math.pi) * z / self._K(self.frame.rgb.shape)[0, 0]
+        radius = region_radius(float(extra), z, self._K(self.frame.rgb.shape)[0, 0])
         return z + min(radius, c.grasp_reach + 0.02)
 
     def _lower_over(self, pixel: Pixel | None, clearance: float) -> str:

@@ -31,11 +31,17 @@ class Lowering:
                 + (f"from {self.held_pixels} px)" if self.held_pixels else "assumed: no depth of it)"))
 
 
-def _valid(depth: np.ndarray | None, region: np.ndarray | None) -> np.ndarray:
+def seen_depths(depth: np.ndarray | None, region: np.ndarray | None) -> np.ndarray:
+    """The valid depths (finite, > 0) under `region`; none without a depth image of the region's shape."""
     if depth is None or region is None or depth.shape != region.shape:
         return np.zeros(0)
     vals = depth[region]
     return vals[np.isfinite(vals) & (vals > 0)]
+
+
+def region_radius(pixels: float, depth: float, focal_px: float) -> float:
+    """The radius (m) of a disc of `pixels` px seen at `depth` m."""
+    return math.sqrt(pixels / math.pi) * depth / focal_px
 
 
 def lowering(depth: np.ndarray | None, target: np.ndarray | None, held: np.ndarray | None, focal_px: float,
@@ -47,13 +53,13 @@ def lowering(depth: np.ndarray | None, target: np.ndarray | None, held: np.ndarr
     # The target's map counts the carried object's pixels inside the target's outline as target
     # (occlusion filling): depths within reach of the fingers are the object in the hand, not the target.
     seen = target if held is None or target is None else target & ~held
-    rim = _valid(depth, seen)
+    rim = seen_depths(depth, seen)
     rim = rim[rim > fingertips + 0.05]
     surface = float(np.median(rim)) if rim.size else fallback
-    obj = _valid(depth, held)
+    obj = seen_depths(depth, held)
     if obj.size:
-        radius = math.sqrt(float(held.sum()) / math.pi) * float(np.median(obj)) / focal_px
-        bottom = float(np.median(obj)) + radius
+        z = float(np.median(obj))
+        bottom = z + region_radius(float(held.sum()), z, focal_px)
     else:
         bottom = fingertips + 0.03
     return Lowering(max(0.0, surface - bottom - clearance), surface, int(rim.size), bottom, int(obj.size))
